@@ -1,0 +1,298 @@
+/* ----------------------------------------------------------------------
+   sinterflow: three-stage polymer sintering normal contact model for
+   LIGGGHTS 3.8 (pair_style gran model sintering).
+
+   Copyright (C) the sinterflow authors.
+
+   This file is compiled into LIGGGHTS and therefore becomes part of it:
+   it is distributed under the terms of the GNU General Public License,
+   version 2 or (at your option) any later version, the licence of
+   LIGGGHTS.  It is provided WITHOUT ANY WARRANTY; without even the
+   implied warranty of MERCHANTABILITY or FITNESS FOR A PARTICULAR
+   PURPOSE.  See the GNU General Public License for more details.
+
+   Physics: sinterflow's sintering-model specification, section 2 (the
+   visco-elasto-plastic normal force with cohesion and constant adhesion)
+   and section 3 (the rate of plastic overlap in three regimes, in the
+   "reference" and in the "consistent" formulation).  SI units throughout.
+
+   Parameters (all fix property/global ... peratomtypepair N):
+     sinterLoadingStiffness      k1 [N/m]
+     sinterUnloadingRatio        k2max / k1 [-]            (> 1)
+     sinterCohesionRatio         kc / k1 [-]               (>= 0)
+     sinterPlasticityDepth       phi_f [-]                 (> 0)
+     sinterDamping               gamma_n [kg/s]            (>= 0)
+     sinterAdhesion              f_a per unit length [N/m] (reference)
+     sinterSurfaceTension        gamma [N/m]
+     sinterCompliance            C0 [1/Pa]
+     sinterFluidity              C1 [1/(Pa s)]
+     sinterSeparationDistance    delta_c [m]
+     sinterFormulation           0 = reference, 1 = consistent
+     sinterFluidLimit            1 = delta_f = k2max/(k2max-k1) phi_f D
+                                 0 = delta_f = phi_f D (the paper's text)
+
+   Per-contact history: plastic overlap delta_p [m], regime (1, 2, 3),
+   visco-elastic normal force f_n [N] (without the constant adhesion).
+------------------------------------------------------------------------- */
+
+#ifdef NORMAL_MODEL
+NORMAL_MODEL(SINTERING,sintering,13)
+#else
+#ifndef NORMAL_MODEL_SINTERING_H_
+#define NORMAL_MODEL_SINTERING_H_
+#include "contact_models.h"
+#include "normal_model_base.h"
+#include <cmath>
+#include <algorithm>
+#include "atom.h"
+#include "error.h"
+#include "force.h"
+#include "update.h"
+#include "global_properties.h"
+
+namespace LIGGGHTS {
+namespace ContactModels
+{
+  namespace SinterflowParams
+  {
+    inline MatrixProperty* loadingStiffness(PropertyRegistry &r, const char *caller, bool sc)
+    { return MODEL_PARAMS::createPerTypePairProperty(r, "sinterLoadingStiffness", caller, sc, 0.0, 1.0e300); }
+    inline MatrixProperty* unloadingRatio(PropertyRegistry &r, const char *caller, bool sc)
+    { return MODEL_PARAMS::createPerTypePairProperty(r, "sinterUnloadingRatio", caller, sc, 1.0, 1.0e300); }
+    inline MatrixProperty* cohesionRatio(PropertyRegistry &r, const char *caller, bool sc)
+    { return MODEL_PARAMS::createPerTypePairProperty(r, "sinterCohesionRatio", caller, sc, 0.0, 1.0e300); }
+    inline MatrixProperty* plasticityDepth(PropertyRegistry &r, const char *caller, bool sc)
+    { return MODEL_PARAMS::createPerTypePairProperty(r, "sinterPlasticityDepth", caller, sc, 1.0e-300, 1.0e300); }
+    inline MatrixProperty* damping(PropertyRegistry &r, const char *caller, bool sc)
+    { return MODEL_PARAMS::createPerTypePairProperty(r, "sinterDamping", caller, sc, 0.0, 1.0e300); }
+    inline MatrixProperty* adhesion(PropertyRegistry &r, const char *caller, bool sc)
+    { return MODEL_PARAMS::createPerTypePairProperty(r, "sinterAdhesion", caller, sc, 0.0, 1.0e300); }
+    inline MatrixProperty* surfaceTension(PropertyRegistry &r, const char *caller, bool sc)
+    { return MODEL_PARAMS::createPerTypePairProperty(r, "sinterSurfaceTension", caller, sc, 0.0, 1.0e300); }
+    inline MatrixProperty* compliance(PropertyRegistry &r, const char *caller, bool sc)
+    { return MODEL_PARAMS::createPerTypePairProperty(r, "sinterCompliance", caller, sc, 0.0, 1.0e300); }
+    inline MatrixProperty* fluidity(PropertyRegistry &r, const char *caller, bool sc)
+    { return MODEL_PARAMS::createPerTypePairProperty(r, "sinterFluidity", caller, sc, 0.0, 1.0e300); }
+    inline MatrixProperty* separationDistance(PropertyRegistry &r, const char *caller, bool sc)
+    { return MODEL_PARAMS::createPerTypePairProperty(r, "sinterSeparationDistance", caller, sc, 0.0, 1.0e300); }
+    inline MatrixProperty* formulation(PropertyRegistry &r, const char *caller, bool sc)
+    { return MODEL_PARAMS::createPerTypePairProperty(r, "sinterFormulation", caller, sc, 0.0, 1.0); }
+    inline MatrixProperty* fluidLimit(PropertyRegistry &r, const char *caller, bool sc)
+    { return MODEL_PARAMS::createPerTypePairProperty(r, "sinterFluidLimit", caller, sc, 0.0, 1.0); }
+  }
+
+  template<>
+  class NormalModel<SINTERING> : public NormalModelBase
+  {
+  public:
+    NormalModel(LAMMPS * lmp, IContactHistorySetup * hsetup, class ContactModelBase *c) :
+      NormalModelBase(lmp, hsetup, c),
+      k1(NULL), unloadingRatio(NULL), cohesionRatio(NULL), plasticityDepth(NULL),
+      damping(NULL), adhesion(NULL), surfaceTension(NULL), compliance(NULL),
+      fluidity(NULL), separationDistance(NULL), formulation(NULL), fluidLimit(NULL)
+    {
+      history_offset = hsetup->add_history_value("sinterPlasticOverlap", "0");
+      hsetup->add_history_value("sinterRegime", "0");
+      hsetup->add_history_value("sinterNormalForce", "0");
+    }
+
+    inline void registerSettings(Settings &) {}
+    inline void postSettings(IContactHistorySetup *, ContactModelBase *) {}
+
+    inline void connectToProperties(PropertyRegistry & registry)
+    {
+      const char *caller = "model sintering";
+      registry.registerProperty("sinterLoadingStiffness", &SinterflowParams::loadingStiffness);
+      registry.registerProperty("sinterUnloadingRatio", &SinterflowParams::unloadingRatio);
+      registry.registerProperty("sinterCohesionRatio", &SinterflowParams::cohesionRatio);
+      registry.registerProperty("sinterPlasticityDepth", &SinterflowParams::plasticityDepth);
+      registry.registerProperty("sinterDamping", &SinterflowParams::damping);
+      registry.registerProperty("sinterAdhesion", &SinterflowParams::adhesion);
+      registry.registerProperty("sinterSurfaceTension", &SinterflowParams::surfaceTension);
+      registry.registerProperty("sinterCompliance", &SinterflowParams::compliance);
+      registry.registerProperty("sinterFluidity", &SinterflowParams::fluidity);
+      registry.registerProperty("sinterSeparationDistance", &SinterflowParams::separationDistance);
+      registry.registerProperty("sinterFormulation", &SinterflowParams::formulation);
+      registry.registerProperty("sinterFluidLimit", &SinterflowParams::fluidLimit);
+
+      registry.connect("sinterLoadingStiffness", k1, caller);
+      registry.connect("sinterUnloadingRatio", unloadingRatio, caller);
+      registry.connect("sinterCohesionRatio", cohesionRatio, caller);
+      registry.connect("sinterPlasticityDepth", plasticityDepth, caller);
+      registry.connect("sinterDamping", damping, caller);
+      registry.connect("sinterAdhesion", adhesion, caller);
+      registry.connect("sinterSurfaceTension", surfaceTension, caller);
+      registry.connect("sinterCompliance", compliance, caller);
+      registry.connect("sinterFluidity", fluidity, caller);
+      registry.connect("sinterSeparationDistance", separationDistance, caller);
+      registry.connect("sinterFormulation", formulation, caller);
+      registry.connect("sinterFluidLimit", fluidLimit, caller);
+
+      if (force->cg_active())
+        error->cg(FLERR, caller);
+    }
+
+    inline double stressStrainExponent() { return 1.; }
+
+    inline void surfacesIntersect(SurfacesIntersectData & sidata, ForceData & i_forces, ForceData & j_forces)
+    {
+      if (sidata.is_wall)
+        error->one(FLERR, "model sintering is for particle-particle contacts only");
+
+      const int it = sidata.itype;
+      const int jt = sidata.jtype;
+      const double delta = sidata.deltan;                        // total overlap [m]
+      const double rstar = sidata.radi * sidata.radj / (sidata.radi + sidata.radj);
+      const double diam = 2.0 * rstar;                            // D = 2 R*
+
+      const double kl = k1[it][jt];
+      const double k2max = kl * unloadingRatio[it][jt];
+      const double kc = kl * cohesionRatio[it][jt];
+      const double phif = plasticityDepth[it][jt];
+      const double gamman = damping[it][jt];
+      const bool consistent = formulation[it][jt] > 0.5;
+
+      if (sidata.contact_flags) *sidata.contact_flags |= CONTACT_NORMAL_MODEL;
+      double * const history = &sidata.contact_history[history_offset];
+      double deltap = history[0];
+
+      // spec 2, steps 1-2: fluid limit, slope, unloading stiffness
+      const double deltaf = (fluidLimit[it][jt] > 0.5 ? k2max / (k2max - kl) : 1.0) * phif * diam;
+      const double dk = (k2max / kl - 1.0) / deltaf;
+      const double k2hat = kl * (1.0 + dk * deltap);
+
+      // step 3: loading branch
+      const double d0 = delta / (1.0 + 1.0 / (dk * delta));
+      deltap = std::max(deltap, std::min(d0, deltaf));
+
+      // step 4: elastic force
+      double fe = k2hat * (delta - deltap);
+
+      // step 5: cohesion limit
+      if (fe < -kc * delta) {
+        deltap = (1.0 + kc / k2hat) * delta;
+        fe = -kc * delta;
+      }
+
+      // step 6: damping (vn > 0 when the particles separate)
+      const double fn = fe - gamman * sidata.vn;
+
+      // step 7: constant adhesion
+      const double fa = adhesionForce(it, jt, diam, kl, dk);
+      const double Fn = fn - fa;
+
+      // step 8: sintering, explicit Euler once per step after the force
+      int regime = 1;
+      const double rate = consistent ? rateConsistent(it, jt, delta, diam, fn, fa, regime)
+                                     : rateReference(it, jt, delta, rstar, fn, regime);
+      deltap += rate * update->dt;
+      deltap = std::min(std::max(deltap, 0.0), deltaf);
+
+      if (sidata.computeflag && sidata.shearupdate) {
+        history[0] = deltap;
+        history[1] = regime;
+        history[2] = fn;
+      }
+
+      sidata.Fn = Fn;
+      sidata.kn = kl;
+      sidata.kt = 0.0;
+      sidata.gamman = gamman;
+      sidata.gammat = 0.0;
+
+      i_forces.delta_F[0] += Fn * sidata.en[0];
+      i_forces.delta_F[1] += Fn * sidata.en[1];
+      i_forces.delta_F[2] += Fn * sidata.en[2];
+      j_forces.delta_F[0] -= Fn * sidata.en[0];
+      j_forces.delta_F[1] -= Fn * sidata.en[1];
+      j_forces.delta_F[2] -= Fn * sidata.en[2];
+    }
+
+    inline void surfacesClose(SurfacesCloseData & scdata, ForceData &, ForceData &)
+    {
+      if (scdata.contact_flags) *scdata.contact_flags &= ~CONTACT_NORMAL_MODEL;
+      double * const history = &scdata.contact_history[history_offset];
+      history[0] = 0.0;
+      history[1] = 0.0;
+      history[2] = 0.0;
+    }
+
+    void beginPass(SurfacesIntersectData&, ForceData&, ForceData&) {}
+    void endPass(SurfacesIntersectData&, ForceData&, ForceData&) {}
+
+  private:
+    // Constant adhesive force Fa [N].  Reference: f_a * D.  Consistent (spec 3b):
+    // the virgin-branch elastic force of spec 2 at delta0 = D (a0/R)^2, so that the
+    // adhesive equilibrium is the JKR neck a0/R = (9 pi C0 gamma / D)^(1/3).
+    inline double adhesionForce(int it, int jt, double diam, double kl, double dk) const
+    {
+      if (formulation[it][jt] <= 0.5)
+        return adhesion[it][jt] * diam;
+      const double a0 = cbrt(9.0 * M_PI * compliance[it][jt] * surfaceTension[it][jt] / diam);
+      const double delta0 = diam * a0 * a0;
+      const double x = dk * delta0;
+      // virgin branch: delta_p = delta x/(1+x), k2hat = k1 (1 + dk delta_p)
+      return kl * delta0 * (1.0 + x + x * x) / ((1.0 + x) * (1.0 + x));
+    }
+
+    // spec 3a: the published implementation's rates (not dimensionally consistent)
+    inline double rateReference(int it, int jt, double delta, double rstar, double fn, int &regime) const
+    {
+      const double gam = surfaceTension[it][jt];
+      const double c1 = fluidity[it][jt];
+      const double dc = separationDistance[it][jt];
+      const double fhat = adhesion[it][jt];
+      const double rho = sqrt(2.0 * delta / rstar);
+      const double rho0 = cbrt(9.0 * M_PI * compliance[it][jt] * gam / rstar);
+      if (rho < rho0) { regime = 1; return 0.0; }
+      const double pi3 = M_PI * M_PI * M_PI;
+      const double rhovis = pow(63.0 * pi3, 0.2) * pow(dc / (4.0 * rstar), 0.4);
+      if (rho <= rhovis) {
+        regime = 2;
+        const double K = pow(63.0 * pi3 / 16.0, 2.0 / 7.0) * pow(dc / rstar, 2.0 / 7.0)
+                       * pow(c1 * gam / rstar, 2.0 / 7.0);
+        const double ts = pow(8.0 * delta / (rstar * K), 3.5);
+        return rstar * K * (2.0 / 7.0) * pow(ts, -5.0 / 7.0) * (fn / fhat);
+      }
+      regime = 3;
+      const double theta = atan(rho);
+      const double c = cos(theta), s = sin(theta);
+      const double k1t = tan(theta) / 2.0
+                       - (s / 6.0) * ((2.0 * (2.0 - c) + (1.0 + c)) / (1.0 + c)) * (2.0 - c);
+      const double thetadot = (8.0 * c1 * gam / rstar) * pow(2.0, -5.0 / 3.0) * c * s
+                            / (k1t * k1t * pow(2.0 - c, 5.0 / 3.0) * pow(1.0 + c, 4.0 / 3.0));
+      const double g = 2.0 * rstar * pow(4.0 / ((1.0 + c) * (1.0 + c) * (2.0 - c)), 2.0 / 3.0) * s * c * thetadot
+                     - 4.0 * cbrt(2.0) * s * s * s * thetadot * (c - 1.0)
+                       / (pow(1.0 + c, 7.0 / 3.0) * pow(2.0 - c, 5.0 / 3.0));
+      return g * 2.0 * rstar * (fn / fhat);
+    }
+
+    // spec 3b: the paper's analytic law made exact in the quasi-static limit
+    inline double rateConsistent(int it, int jt, double delta, double diam, double fn, double fa, int &regime) const
+    {
+      const double gam = surfaceTension[it][jt];
+      const double c1 = fluidity[it][jt];
+      const double dc = separationDistance[it][jt];
+      const double a0sq = pow(9.0 * M_PI * compliance[it][jt] * gam / diam, 2.0 / 3.0);
+      const double r2 = delta / diam;                  // (a/R)^2
+      if (r2 <= a0sq) { regime = 1; return 0.0; }
+      const double pi3 = M_PI * M_PI * M_PI;
+      // (a1/R)^7 = A t ; (a2/R)^2 = B t
+      const double A = (63.0 * pi3 / 16.0) * (dc / diam) * (dc / diam) * (2.0 * c1 * gam / diam);
+      const double B = 8.0 * c1 * gam / diam;
+      const double t1 = pow(r2, 3.5) / A;
+      const double t2 = r2 / B;
+      double dan;                                      // d(delta_an)/dt at t* [m/s]
+      if (t1 <= t2) { regime = 2; dan = (2.0 / 7.0) * delta / t1; }
+      else          { regime = 3; dan = diam * B; }
+      return dan * (fn / fa);
+    }
+
+    double **k1, **unloadingRatio, **cohesionRatio, **plasticityDepth, **damping, **adhesion;
+    double **surfaceTension, **compliance, **fluidity, **separationDistance, **formulation, **fluidLimit;
+    int history_offset;
+  };
+}
+}
+#endif // NORMAL_MODEL_SINTERING_H_
+#endif

@@ -1,0 +1,54 @@
+"""User-facing errors: one paragraph naming the file, the field and the fix."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+class SinterflowError(Exception):
+    """An error the command line prints as one paragraph, without a traceback."""
+
+    exit_code = 1
+
+
+class ConfigError(SinterflowError):
+    """Invalid configuration or input data: names the file, the line and the field."""
+
+    exit_code = 2
+
+    def __init__(self, message: str, *, path: str | Path | None = None, line: int | None = None,
+                 field: str | None = None, fix: str | None = None):
+        self.path, self.line, self.field, self.fix = path, line, field, fix
+        where = []
+        if path is not None:
+            where.append(f"{path}")
+        if line is not None:
+            where.append(f"line {line}")
+        if field:
+            where.append(f"field '{field}'")
+        text = (", ".join(where) + ": " if where else "") + message
+        if fix:
+            text += f" Fix: {fix}"
+        super().__init__(text)
+
+
+class EngineError(SinterflowError):
+    """The LIGGGHTS engine is missing, failed, hung or wrote unusable output."""
+
+    exit_code = 3
+
+    def __init__(self, message: str, *, run_dir: str | Path | None = None, fix: str | None = None):
+        self.run_dir = run_dir
+        text = message
+        if run_dir is not None:
+            text += f" The run directory is kept: {run_dir}"
+            text += "" if text.endswith(".") else "."
+        if fix:
+            text += f" Fix: {fix}"
+        super().__init__(text)
+
+
+class BuildError(SinterflowError):
+    """Building LIGGGHTS with the sintering model failed."""
+
+    exit_code = 4

@@ -1,0 +1,1 @@
+"""Iterative Bayesian calibration: quasi-random sampling, SMC weights and Gaussian-mixture resampling."""

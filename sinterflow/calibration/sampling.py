@@ -1,0 +1,229 @@
+"""Sampling of the parameter box: Halton start, box mapping and Gaussian-mixture resampling (spec §1, §3)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import solve_triangular
+from scipy.special import logsumexp
+from sklearn.mixture import BayesianGaussianMixture
+
+_JITTER = 1e-12
+
+
+def _first_primes(count: int) -> list[int]:
+    """The first `count` prime numbers."""
+    primes: list[int] = []
+    candidate = 2
+    while len(primes) < count:
+        if all(candidate % p for p in primes if p * p <= candidate):
+            primes.append(candidate)
+        candidate += 1
+    return primes
+
+
+def _radical_inverse(indices: np.ndarray, base: int) -> np.ndarray:
+    """Van der Corput radical inverse of non-negative integers in the given base."""
+    remaining = indices.astype(np.int64).copy()
+    result = np.zeros(remaining.shape, dtype=float)
+    scale = 1.0 / base
+    while np.any(remaining > 0):
+        result += scale * (remaining % base)
+        remaining //= base
+        scale /= base
+    return result
+
+
+def halton(num: int, dim: int) -> np.ndarray:
+    """Unscrambled Halton points in [0, 1)^dim, shape (num, dim), without the all-zeros first point."""
+    # Index 0 maps to the box corner in every base; starting at 1 keeps samples off it (spec §1).
+    indices = np.arange(1, num + 1)
+    return np.column_stack([_radical_inverse(indices, base) for base in _first_primes(dim)]).reshape(num, dim)
+
+
+def to_box(unit: np.ndarray, lower: Sequence[float], upper: Sequence[float],
+           log_scale: Sequence[bool]) -> np.ndarray:
+    """Map unit coordinates in [0, 1]^d to values in [lower, upper], log10-uniform where flagged."""
+    unit = np.asarray(unit, dtype=float)
+    lower, upper = np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
+    log_scale = np.asarray(log_scale, dtype=bool)
+    lo = np.where(log_scale, np.log10(lower), lower)
+    hi = np.where(log_scale, np.log10(upper), upper)
+    mapped = lo + unit * (hi - lo)
+    return np.where(log_scale, 10.0 ** mapped, mapped)
+
+
+def to_unit(values: np.ndarray, lower: Sequence[float], upper: Sequence[float],
+            log_scale: Sequence[bool]) -> np.ndarray:
+    """Map parameter values in [lower, upper] to unit coordinates (inverse of `to_box`)."""
+    values = np.asarray(values, dtype=float)
+    lower, upper = np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
+    log_scale = np.asarray(log_scale, dtype=bool)
+    lo = np.where(log_scale, np.log10(lower), lower)
+    hi = np.where(log_scale, np.log10(upper), upper)
+    # np.where evaluates both branches; clip keeps log10 quiet on the linear columns.
+    mapped = np.where(log_scale, np.log10(np.clip(values, np.finfo(float).tiny, None)), values)
+    return (mapped - lo) / (hi - lo)
+
+
+@dataclass
+class GaussianMixture:
+    """Gaussian mixture in unit (box-normalised) coordinates: weights (K,), means (K, d), covariances (K, d, d)."""
+
+    weights: np.ndarray
+    means: np.ndarray
+    covariances: np.ndarray
+
+    @property
+    def dim(self) -> int:
+        """Number of parameters d."""
+        return int(self.means.shape[1])
+
+    def to_dict(self) -> dict:
+        """Plain nested lists of floats, for YAML/JSON."""
+        return {
+            "weights": np.asarray(self.weights, dtype=float).tolist(),
+            "means": np.asarray(self.means, dtype=float).tolist(),
+            "covariances": np.asarray(self.covariances, dtype=float).tolist(),
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict) -> GaussianMixture:
+        """Rebuild a mixture from the output of `to_dict`."""
+        return cls(
+            weights=np.asarray(data["weights"], dtype=float),
+            means=np.asarray(data["means"], dtype=float),
+            covariances=np.asarray(data["covariances"], dtype=float),
+        )
+
+    def cholesky_factors(self) -> np.ndarray:
+        """Lower Cholesky factors of the covariances, shape (K, d, d)."""
+        return np.linalg.cholesky(self.covariances)
+
+    def logpdf_unit(self, x_unit: np.ndarray) -> np.ndarray:
+        """Log density of the mixture at points x_unit (n, d) in unit coordinates, shape (n,)."""
+        x_unit = np.atleast_2d(np.asarray(x_unit, dtype=float))
+        dim = self.dim
+        per_component = []
+        for weight, mean, factor in zip(self.weights, self.means, self.cholesky_factors(), strict=True):
+            whitened = solve_triangular(factor, (x_unit - mean).T, lower=True)
+            mahalanobis = np.sum(whitened ** 2, axis=0)
+            log_det = 2.0 * np.sum(np.log(np.diag(factor)))
+            per_component.append(np.log(weight) - 0.5 * (mahalanobis + log_det + dim * np.log(2.0 * np.pi)))
+        return logsumexp(np.vstack(per_component), axis=0)
+
+    def pdf_unit(self, x_unit: np.ndarray) -> np.ndarray:
+        """Density of the mixture at points x_unit (n, d) in unit coordinates, shape (n,)."""
+        return np.exp(self.logpdf_unit(x_unit))
+
+
+def _full_covariances(covariances: np.ndarray, covariance_type: str, num_components: int,
+                      dim: int) -> np.ndarray:
+    """sklearn's covariances_ of any covariance_type as a (K, d, d) array."""
+    covariances = np.asarray(covariances, dtype=float)
+    if covariance_type == "full":
+        return covariances.copy()
+    if covariance_type == "tied":
+        return np.repeat(covariances[np.newaxis], num_components, axis=0)
+    if covariance_type == "diag":
+        return np.stack([np.diag(row) for row in covariances])
+    if covariance_type == "spherical":
+        return np.stack([variance * np.eye(dim) for variance in covariances])
+    raise ValueError(f"unknown covariance_type {covariance_type!r}")
+
+
+def _positive_definite(covariances: np.ndarray) -> np.ndarray:
+    """Add a tiny jitter to each covariance whose Cholesky factorisation fails."""
+    fixed = covariances.copy()
+    identity = np.eye(covariances.shape[1])
+    for k, cov in enumerate(fixed):
+        cov = 0.5 * (cov + cov.T)
+        try:
+            np.linalg.cholesky(cov)
+        except np.linalg.LinAlgError:
+            cov = cov + _JITTER * identity
+        fixed[k] = cov
+    return fixed
+
+
+def fit_mixture(unit_samples: np.ndarray, weights: np.ndarray, *, max_components: int,
+                covariance_type: str = "full", random_state: int, max_iter: int = 1000,
+                n_init: int = 1, reg_covar: float = 1e-6) -> GaussianMixture:
+    """Fit a Dirichlet-process Gaussian mixture to weighted samples in unit coordinates (spec §3)."""
+    unit_samples = np.asarray(unit_samples, dtype=float)
+    weights = np.asarray(weights, dtype=float)
+    # Spec §3: the weights enter by duplicating each sample floor(10 N w_i) times.
+    copies = np.floor(10.0 * len(weights) * weights).astype(int)
+    training = np.repeat(unit_samples, copies, axis=0)
+    num_distinct = len(np.unique(training, axis=0))
+    estimator = BayesianGaussianMixture(
+        n_components=max(1, min(max_components, num_distinct)),
+        covariance_type=covariance_type,
+        weight_concentration_prior_type="dirichlet_process",
+        max_iter=max_iter,
+        n_init=n_init,
+        reg_covar=reg_covar,
+        random_state=random_state,
+    )
+    estimator.fit(training)
+    num_components, dim = estimator.means_.shape
+    covariances = _full_covariances(estimator.covariances_, covariance_type, num_components, dim)
+    keep = estimator.weights_ >= 1e-12
+    kept_weights = estimator.weights_[keep]
+    return GaussianMixture(
+        weights=kept_weights / kept_weights.sum(),
+        means=estimator.means_[keep].copy(),
+        covariances=_positive_definite(covariances[keep]),
+    )
+
+
+def _draw_unconstrained(mixture: GaussianMixture, num: int, factors: np.ndarray,
+                        rng: np.random.Generator) -> np.ndarray:
+    """Draw `num` points from the mixture without any box constraint."""
+    components = rng.choice(len(mixture.weights), size=num, p=mixture.weights)
+    standard = rng.standard_normal((num, mixture.dim))
+    return mixture.means[components] + np.einsum("nij,nj->ni", factors[components], standard)
+
+
+def _inside_unit_box(points: np.ndarray) -> np.ndarray:
+    """Boolean mask of the rows of `points` that lie in [0, 1]^d."""
+    return np.all((points >= 0.0) & (points <= 1.0), axis=1)
+
+
+def draw_from_mixture(mixture: GaussianMixture, num: int, *, rng: np.random.Generator,
+                      inside_box: bool = True, max_tries: int = 1000,
+                      mass_samples: int = 10_000) -> tuple[np.ndarray, np.ndarray]:
+    """Draw `num` points in unit coordinates and their proposal densities (spec §3)."""
+    factors = mixture.cholesky_factors()
+    if not inside_box:
+        samples = _draw_unconstrained(mixture, num, factors, rng)
+        return samples, mixture.pdf_unit(samples)
+    accepted: list[np.ndarray] = []
+    count = 0
+    for _ in range(max_tries):
+        batch = _draw_unconstrained(mixture, num, factors, rng)
+        batch = batch[_inside_unit_box(batch)]
+        accepted.append(batch)
+        count += len(batch)
+        if count >= num:
+            break
+    if count < num:
+        raise RuntimeError(
+            f"drew only {count} of {num} samples inside the unit box in {max_tries} batches of {num}; "
+            "the mixture lies almost entirely outside the parameter box"
+        )
+    samples = np.concatenate(accepted)[:num]
+    # The truncated density is pdf / P(box). P(box) is estimated by Monte Carlo: an extra fixed-size
+    # sample from `rng` pooled with the batches above (the batches alone are too few for small num; they
+    # keep the estimate above 0). It is one constant factor, so it cancels in the per-step normalisation
+    # of the posterior (spec §2) and only makes the recorded densities proper.
+    extra = _inside_unit_box(_draw_unconstrained(mixture, mass_samples, factors, rng))
+    mass = (np.sum(extra) + count) / (mass_samples + num * len(accepted))
+    return samples, mixture.pdf_unit(samples) / mass
+
+
+def uniform_density(num: int) -> np.ndarray:
+    """Proposal density of the first (Halton) iteration: uniform on the unit box, i.e. 1 everywhere."""
+    return np.ones(num)

@@ -1,0 +1,120 @@
+"""Sequential Monte Carlo weights: likelihood, posterior recursion, effective sample size and σ (spec §2)."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import minimize_scalar
+
+
+def _log_normalise_columns(log_values: np.ndarray) -> np.ndarray:
+    """Subtract each column's log-sum-exp so that exp(column) sums to 1 (no underflow to 0/0)."""
+    peak = np.max(log_values, axis=0, keepdims=True)
+    return log_values - (peak + np.log(np.sum(np.exp(log_values - peak), axis=0, keepdims=True)))
+
+
+def _normalised_inverse_weights(inverse_weights: np.ndarray | None, num_steps: int) -> np.ndarray:
+    """Inverse observation weights W scaled so that det(diag W) = 1 (spec §2)."""
+    if inverse_weights is None:
+        return np.ones(num_steps)
+    inverse_weights = np.asarray(inverse_weights, dtype=float)
+    return inverse_weights / np.exp(np.mean(np.log(inverse_weights)))
+
+
+def step_variances(observed: np.ndarray, sigma: float, inverse_weights: np.ndarray | None = None,
+                   scale: str = "max") -> np.ndarray:
+    """Diagonal of Σ_t = σ · W_t · y², shape (T,); y² is max_t y_t² ("max") or y_t² ("step")."""
+    observed = np.asarray(observed, dtype=float)
+    squared = observed ** 2
+    # "max" keeps Σ_t > 0 where y_t = 0, e.g. a/R at t = 0 (spec §2).
+    reference = np.full_like(squared, squared.max()) if scale == "max" else squared
+    return sigma * _normalised_inverse_weights(inverse_weights, len(observed)) * reference
+
+
+def log_likelihoods(simulated: np.ndarray, observed: np.ndarray, sigma: float,
+                    inverse_weights: np.ndarray | None = None, scale: str = "max") -> np.ndarray:
+    """Log of the per-step likelihoods (N, T), normalised over the samples at every step."""
+    simulated = np.asarray(simulated, dtype=float)
+    observed = np.asarray(observed, dtype=float)
+    variances = step_variances(observed, sigma, inverse_weights, scale)
+    # The Gaussian's -0.5 log(2π Σ_t) is the same for every sample of a step and cancels on normalising.
+    return _log_normalise_columns(-0.5 * (simulated - observed) ** 2 / variances)
+
+
+def likelihoods(simulated: np.ndarray, observed: np.ndarray, sigma: float,
+                inverse_weights: np.ndarray | None = None, scale: str = "max") -> np.ndarray:
+    """Per-step likelihoods ℓ_i,t (N, T) of simulated against observed values; each column sums to 1."""
+    return np.exp(log_likelihoods(simulated, observed, sigma, inverse_weights, scale))
+
+
+def log_posterior(log_likelihood: np.ndarray, log_proposal: np.ndarray) -> np.ndarray:
+    """Log posterior weights per step (N, T) from log-likelihoods (N, T) and log proposal densities (N,)."""
+    # The recursion w_t ∝ w_t−1 ℓ_t with normalisation at every step (spec §2) only shifts each column by a
+    # constant, so it equals a cumulative sum of log ℓ normalised per column; vectorised, it is ~100x faster.
+    cumulative = np.cumsum(np.asarray(log_likelihood, dtype=float), axis=1)
+    return _log_normalise_columns(cumulative - np.asarray(log_proposal, dtype=float)[:, np.newaxis])
+
+
+def posterior(likelihood: np.ndarray, proposal: np.ndarray) -> np.ndarray:
+    """Posterior weights per step (N, T): w_0 ∝ ℓ_0 / q, w_t ∝ w_t−1 ℓ_t, normalised at every step."""
+    with np.errstate(divide="ignore"):
+        return np.exp(log_posterior(np.log(likelihood), np.log(proposal)))
+
+
+def effective_sample_size(weights: np.ndarray) -> float:
+    """Effective sample size 1 / (N Σ w²) of normalised weights (N,), as a fraction in [1/N, 1]."""
+    weights = np.asarray(weights, dtype=float)
+    return float(1.0 / (len(weights) * np.sum(weights ** 2)))
+
+
+def _posterior_for_sigma(simulated: np.ndarray, observed: np.ndarray, log_proposal: np.ndarray,
+                         sigma: float, inverse_weights: np.ndarray | None, scale: str) -> np.ndarray:
+    """Posterior weights per step (N, T) for one σ, computed in log space."""
+    log_lik = log_likelihoods(simulated, observed, sigma, inverse_weights, scale)
+    return np.exp(log_posterior(log_lik, log_proposal))
+
+
+def tune_sigma(simulated: np.ndarray, observed: np.ndarray, proposal: np.ndarray, *, ess_target: float,
+               sigma_max: float, sigma_min: float = 1e-6, inverse_weights: np.ndarray | None = None,
+               scale: str = "max", grid_points: int = 61) -> tuple[float, np.ndarray, float]:
+    """σ in [sigma_min, sigma_max] whose last-step ESS best matches ess_target; returns (σ, weights, ESS)."""
+    log_proposal = np.log(np.asarray(proposal, dtype=float))
+
+    def evaluate(log10_sigma: float) -> tuple[float, np.ndarray, float]:
+        sigma = float(10.0 ** log10_sigma)
+        weights = _posterior_for_sigma(simulated, observed, log_proposal, sigma, inverse_weights, scale)
+        return sigma, weights, effective_sample_size(weights[:, -1])
+
+    def objective(log10_sigma: float) -> float:
+        return (evaluate(log10_sigma)[2] - ess_target) ** 2
+
+    upper = float(np.log10(sigma_max))
+    at_max = evaluate(upper)
+    # ESS(σ) rises with σ, so a too-small ESS at sigma_max cannot be cured inside the bounds; σ may only
+    # decrease between iterations (spec §2), so keep sigma_max.
+    if at_max[2] < ess_target or sigma_max <= sigma_min:
+        return at_max
+    # A coarse log grid first: the bounded search alone can settle on a flat plateau of (ESS − target)²
+    # far from the crossing, e.g. where ESS has saturated at 1/N.
+    grid = np.linspace(np.log10(sigma_min), upper, grid_points)
+    values = np.array([objective(x) for x in grid])
+    best = int(np.argmin(values))
+    low, high = grid[max(best - 1, 0)], grid[min(best + 1, grid_points - 1)]
+    result = minimize_scalar(objective, bounds=(low, high), method="bounded", options={"xatol": 1e-8})
+    chosen = float(result.x) if result.fun <= values[best] else float(grid[best])
+    return evaluate(chosen)
+
+
+def summarize(samples: np.ndarray, weights: np.ndarray) -> dict:
+    """Weighted mean, population std, CV in %, and the most probable sample of parameters (N, d)."""
+    samples = np.asarray(samples, dtype=float)
+    weights = np.asarray(weights, dtype=float)
+    mean = weights @ samples
+    std = np.sqrt(weights @ (samples - mean) ** 2)
+    index = int(np.argmax(weights))
+    return {
+        "mean": mean,
+        "std": std,
+        "cv_percent": 100.0 * std / np.abs(mean),
+        "most_probable": samples[index].copy(),
+        "most_probable_index": index,
+    }

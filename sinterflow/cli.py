@@ -1,0 +1,119 @@
+"""Command line: parses arguments and hands over to the library."""
+
+from __future__ import annotations
+
+import functools
+import json
+import sys
+from pathlib import Path
+
+import click
+
+from sinterflow.errors import SinterflowError
+
+
+def user_errors(func):
+    """Print a SinterflowError as one paragraph and exit with its code, without a traceback."""
+
+    @functools.wraps(func)
+    def wrapper(*args, **kwargs):
+        try:
+            return func(*args, **kwargs)
+        except SinterflowError as exc:
+            click.echo(f"Error: {exc}", err=True)
+            sys.exit(exc.exit_code)
+        except KeyboardInterrupt:
+            click.echo("Interrupted; everything already computed is kept on disk.", err=True)
+            sys.exit(130)
+
+    return wrapper
+
+
+@click.group()
+@click.version_option(package_name="sinterflow")
+def main() -> None:
+    """sinterflow: DEM sintering of polymer particle pairs on LIGGGHTS, and its Bayesian calibration."""
+
+
+@main.group()
+def engine() -> None:
+    """Build and inspect the LIGGGHTS engine with the sintering contact model."""
+
+
+@engine.command("build")
+@click.option("--source", type=click.Path(path_type=Path), default=None,
+              help="An already downloaded liggghts orig tarball or an unpacked LIGGGHTS tree (offline machines).")
+@click.option("--jobs", "-j", type=int, default=None, help="Parallel compile jobs (default: all cores).")
+@click.option("--force", is_flag=True, help="Rebuild even if the cached engine is up to date.")
+@user_errors
+def engine_build(source: Path | None, jobs: int | None, force: bool) -> None:
+    """Obtain LIGGGHTS 3.8.0 from Debian's source package, add the sintering model, compile and cache it."""
+    from sinterflow.engine.build import build_engine
+
+    manifest = build_engine(source, jobs=jobs, force=force)
+    click.echo(manifest["path"])
+
+
+@engine.command("info")
+@click.option("--json", "as_json", is_flag=True, help="Print JSON.")
+@click.option("--engine", "engine_path", default=None, help="A LIGGGHTS binary to use instead of the cached one.")
+@user_errors
+def engine_info(as_json: bool, engine_path: str | None) -> None:
+    """Show the engine that sinterflow will run."""
+    from sinterflow.engine.profile import find_engine
+
+    found = find_engine(engine_path).to_dict()
+    if as_json:
+        click.echo(json.dumps(found, indent=2))
+    else:
+        for key, value in found.items():
+            click.echo(f"{key}: {value}")
+
+
+def _overrides(radius, fluidity, separation_distance, formulation) -> dict:
+    return {"radius": radius, "fluidity": fluidity, "separation_distance": separation_distance,
+            "formulation": formulation}
+
+
+def _check_positive(name: str, value: float | None) -> None:
+    from sinterflow.errors import ConfigError
+
+    if value is not None and not value > 0:
+        raise ConfigError(f"must be positive, got {value}.", field=name, fix=f"give {name} > 0 in SI units.")
+
+
+@main.command()
+@click.argument("config", type=click.Path(path_type=Path))
+@click.option("--output", "-o", type=click.Path(path_type=Path), required=True, help="Directory for the results.")
+@click.option("--radius", type=float, default=None, help="Particle radius R [m].")
+@click.option("--fluidity", type=float, default=None, help="Fluidity C1 [1/(Pa s)].")
+@click.option("--separation-distance", type=float, default=None, help="Separation distance δc [m].")
+@click.option("--formulation", type=click.Choice(["reference", "consistent"]), default=None,
+              help="Rate formulation of the contact law (spec section 3).")
+@click.option("--t-end", type=float, default=None, help="Simulated time [s].")
+@click.option("--timeout", type=float, default=None, help="Engine time-out [s].")
+@click.option("--engine", "engine_path", default=None, help="A LIGGGHTS binary instead of the cached build.")
+@user_errors
+def simulate(config: Path, output: Path, radius, fluidity, separation_distance, formulation, t_end, timeout,
+             engine_path) -> None:
+    """Simulate one particle pair and write curve.csv, summary.json and curve.png to OUTPUT."""
+    from sinterflow.config import load_config
+    from sinterflow.engine.profile import find_engine
+    from sinterflow.simulate import simulate_to_dir
+
+    for name, value in (("--radius", radius), ("--fluidity", fluidity),
+                        ("--separation-distance", separation_distance), ("--t-end", t_end),
+                        ("--timeout", timeout)):
+        _check_positive(name, value)
+    cfg = load_config(config)
+    params = cfg.pair(**_overrides(radius, fluidity, separation_distance, formulation))
+    found = find_engine(engine_path)
+    _, summary = simulate_to_dir(params, output, t_end=t_end or cfg.t_end, output_interval=cfg.output_interval,
+                                 engine=found, timeout_s=timeout or cfg.timeout_s,
+                                 config={"file": str(cfg.path), "content": cfg.raw})
+    def fmt(v):
+        return "not reached" if v is None else f"{v:.4g} s"
+
+    click.echo(f"{output}: final a/R = {summary['final_neck_ratio']:.4f}, t_vis = {fmt(summary['t_vis_s'])}, "
+               f"a/R = 1 at {fmt(summary['t_neck_ratio_1_s'])}, {summary['engine_steps']} steps in "
+               f"{summary['wall_time_s']:.2f} s")

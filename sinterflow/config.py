@@ -1,0 +1,406 @@
+"""YAML configuration → validated, typed objects.  Errors name the file, the line, the field and the fix.
+
+The config is validated once, here; everything below trusts it.  Parameter names follow
+GrainLearning where its users know them (num_samples, param_min, param_max, ess_target, sigma_tol).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from sinterflow import materials
+from sinterflow.errors import ConfigError
+from sinterflow.physics.parameters import FLUID_LIMITS, FORMULATIONS, PairParameters, make_pair_parameters
+
+CALIBRATED_PARAMETERS = ("separation_distance", "fluidity")
+# Values from data/materials.yaml that a config may override, with their SI unit.
+SYSTEM_KEYS = {
+    "density": "kg/m^3", "stiffness_per_radius": "N/m^2", "unloading_ratio": "1", "cohesion_ratio": "1",
+    "restitution": "1", "plasticity_depth": "1", "adhesion_ratio": "1/m", "timestep_fraction": "1",
+}
+MATERIAL_KEYS = {"surface_tension": "N/m", "compliance": "1/Pa"}
+
+
+# ----------------------------------------------------------------------------- YAML with line numbers
+
+
+class Node:
+    """A YAML value with the file and line it came from."""
+
+    def __init__(self, value: Any, path: Path, line: int, name: str):
+        self.value, self.path, self.line, self.name = value, path, line, name
+
+    def error(self, message: str, fix: str | None = None) -> ConfigError:
+        """A ConfigError pointing at this value."""
+        return ConfigError(message, path=self.path, line=self.line, field=self.name, fix=fix)
+
+
+def _convert(node: yaml.Node, path: Path, name: str) -> Node:
+    line = node.start_mark.line + 1
+    if isinstance(node, yaml.MappingNode):
+        out: dict[str, Node] = {}
+        for key_node, value_node in node.value:
+            key = str(key_node.value)
+            full = f"{name}.{key}" if name else key
+            if key in out:
+                raise ConfigError("the key appears twice.", path=path, line=key_node.start_mark.line + 1,
+                                  field=full, fix="keep one of them.")
+            out[key] = _convert(value_node, path, full)
+        return Node(out, path, line, name)
+    if isinstance(node, yaml.SequenceNode):
+        return Node([_convert(v, path, f"{name}[{i}]") for i, v in enumerate(node.value)], path, line, name)
+    value = yaml.safe_load(yaml.serialize(node))
+    return Node(value, path, line, name)
+
+
+def load_yaml(path: str | Path) -> Node:
+    """Parse a YAML file into Nodes that remember their lines."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError("the configuration file does not exist.", path=path,
+                          fix="check the path; ready configs are in configs/.")
+    try:
+        root = yaml.compose(path.read_text())
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        raise ConfigError(f"is not valid YAML ({getattr(exc, 'problem', exc)}).", path=path,
+                          line=mark.line + 1 if mark else None, fix="correct the YAML syntax.") from None
+    if root is None or not isinstance(root, yaml.MappingNode):
+        raise ConfigError("must be a YAML mapping of keys to values.", path=path, line=1,
+                          fix="start from one of the files in configs/.")
+    return _convert(root, path, "")
+
+
+class Section:
+    """Typed access to a mapping node; unknown keys are errors."""
+
+    def __init__(self, node: Node, allowed: set[str]):
+        if not isinstance(node.value, dict):
+            raise node.error("must be a mapping of keys to values.")
+        self.node = node
+        for key, child in node.value.items():
+            if key not in allowed:
+                raise ConfigError("unknown key.", path=child.path, line=child.line, field=child.name,
+                                  fix=f"remove it or use one of: {', '.join(sorted(allowed))}.")
+
+    def get(self, key: str) -> Node | None:
+        return self.node.value.get(key)
+
+    def number(self, key: str, default: float | None = None, *, positive: bool = False,
+               nonnegative: bool = False, unit: str = "") -> float | None:
+        child = self.get(key)
+        if child is None:
+            return default
+        value = child.value
+        unit_text = f" in {unit}" if unit else ""
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise child.error(f"must be a number{unit_text}, got {value!r}.",
+                              fix=f"write a plain SI number{unit_text}, e.g. 3.21e-5 (no unit suffix).")
+        value = float(value)
+        if not math.isfinite(value):
+            raise child.error(f"must be finite, got {value}.")
+        if positive and value <= 0:
+            raise child.error(f"must be positive{unit_text}, got {value}.", fix="give a value > 0.")
+        if nonnegative and value < 0:
+            raise child.error(f"must not be negative{unit_text}, got {value}.", fix="give a value >= 0.")
+        return value
+
+    def integer(self, key: str, default: int, *, minimum: int | None = None) -> int:
+        child = self.get(key)
+        if child is None:
+            return default
+        if isinstance(child.value, bool) or not isinstance(child.value, int):
+            raise child.error(f"must be an integer, got {child.value!r}.")
+        if minimum is not None and child.value < minimum:
+            raise child.error(f"must be at least {minimum}, got {child.value}.")
+        return int(child.value)
+
+    def choice(self, key: str, default: str, choices: tuple[str, ...]) -> str:
+        child = self.get(key)
+        if child is None:
+            return default
+        if child.value not in choices:
+            raise child.error(f"must be one of {', '.join(choices)}, got {child.value!r}.")
+        return str(child.value)
+
+    def string(self, key: str, default: str | None = None) -> str | None:
+        child = self.get(key)
+        if child is None:
+            return default
+        if not isinstance(child.value, (str, int, float)) or isinstance(child.value, bool):
+            raise child.error(f"must be text, got {child.value!r}.")
+        return str(child.value)
+
+    def boolean(self, key: str, default: bool) -> bool:
+        child = self.get(key)
+        if child is None:
+            return default
+        if not isinstance(child.value, bool):
+            raise child.error(f"must be true or false, got {child.value!r}.")
+        return child.value
+
+    def section(self, key: str, allowed: set[str]) -> Section | None:
+        child = self.get(key)
+        return None if child is None else Section(child, allowed)
+
+
+# ----------------------------------------------------------------------------- typed config
+
+
+@dataclass(frozen=True)
+class DataSet:
+    """One measured neck-growth curve: file, radius and its points."""
+
+    path: Path
+    radius: float
+    time_s: tuple[float, ...]
+    neck_ratio: tuple[float, ...]
+    label: str
+
+
+@dataclass(frozen=True)
+class ParameterBox:
+    """A calibrated parameter and its prior box."""
+
+    name: str
+    param_min: float
+    param_max: float
+    log_scale: bool
+
+
+@dataclass(frozen=True)
+class CalibrationSettings:
+    """The filter's settings (bayesian-filter.md)."""
+
+    data: tuple[DataSet, ...]
+    parameters: tuple[ParameterBox, ...]
+    num_samples: int = 50
+    max_iterations: int = 10
+    ess_target: float = 0.3
+    tol: float = 0.01
+    sigma_tol: float = 1e-4
+    sigma_start: float = 0.7
+    seed: int = 0
+    max_components: int = 5
+    covariance_type: str = "full"
+    inside_box: bool = True
+    skip_zero_time: bool = True
+
+
+@dataclass(frozen=True)
+class Config:
+    """A validated sinterflow configuration."""
+
+    path: Path | None
+    material: str
+    state: str
+    radius: float
+    formulation: str
+    fluid_limit: str
+    fluidity: float
+    separation_distance: float
+    t_end: float
+    output_interval: float
+    system: dict[str, float]
+    material_values: dict[str, float]
+    timeout_s: float
+    calibration: CalibrationSettings | None = None
+    raw: dict = field(default_factory=dict, compare=False)
+
+    def pair(self, **overrides) -> PairParameters:
+        """The pair parameters of this config, with optional overrides (radius, fluidity, ...)."""
+        values = {"radius": self.radius, "fluidity": self.fluidity,
+                  "separation_distance": self.separation_distance, "formulation": self.formulation}
+        values.update({k: v for k, v in overrides.items() if v is not None})
+        return make_pair_parameters(system=self.system, material=self.material_values,
+                                    fluid_limit=self.fluid_limit, **values)
+
+
+TOP_KEYS = {"material", "state", "radius", "formulation", "fluid_limit", "parameters", "t_end",
+            "output_interval", "contact", "engine", "calibration", "description"}
+
+
+def load_config(path: str | Path) -> Config:
+    """Load and validate a configuration file."""
+    path = Path(path).resolve()
+    root = Section(load_yaml(path), TOP_KEYS)
+    material_node = root.get("material")
+    if material_node is None:
+        raise ConfigError("is missing.", path=path, field="material",
+                          fix=f"name a material of data/materials.yaml ({', '.join(materials.material_names())}).")
+    name = str(material_node.value)
+    if name not in materials.material_names():
+        raise material_node.error(f"unknown material '{name}'.",
+                                  fix=f"use one of {', '.join(materials.material_names())} or add it to "
+                                      "data/materials.yaml.")
+    state = root.string("state", "virgin")
+    system = materials.system_defaults()
+    material_values = materials.material(name)
+    contact = root.section("contact", set(SYSTEM_KEYS) | set(MATERIAL_KEYS))
+    if contact is not None:
+        for key, unit in SYSTEM_KEYS.items():
+            system[key] = contact.number(key, system[key], positive=True, unit=unit)
+        for key, unit in MATERIAL_KEYS.items():
+            material_values[key] = contact.number(key, material_values[key], positive=True, unit=unit)
+        if system["unloading_ratio"] <= 1.0:
+            raise contact.get("unloading_ratio").error("must be larger than 1 (k2max > k1).")
+        if not 0.0 < system["restitution"] < 1.0:
+            raise contact.get("restitution").error("must lie strictly between 0 and 1.")
+        if system["timestep_fraction"] > 0.1:
+            raise contact.get("timestep_fraction").error("must be at most 0.1 (dt <= tc/10) to resolve "
+                                                         "collisions.", fix="use 0.02 (tc/50).")
+    formulation = root.choice("formulation", "consistent", FORMULATIONS)
+    fluid_limit = root.choice("fluid_limit", "reference", FLUID_LIMITS)
+    params = root.section("parameters", set(CALIBRATED_PARAMETERS))
+    fluidity = separation_distance = None
+    if params is not None:
+        fluidity = params.number("fluidity", None, positive=True, unit="1/(Pa s)")
+        separation_distance = params.number("separation_distance", None, positive=True, unit="m")
+    calibration = None
+    cal_node = root.section("calibration", {"data", "parameters", "num_samples", "max_iterations",
+                                            "ess_target", "tol", "sigma_tol", "sigma_start", "seed",
+                                            "max_components", "covariance_type", "inside_box",
+                                            "skip_zero_time"})
+    if cal_node is not None:
+        calibration = _calibration(cal_node, path)
+    radius = root.number("radius", None, positive=True, unit="m")
+    if radius is None and calibration is not None:
+        radius = calibration.data[0].radius
+    if radius is None:
+        raise ConfigError("is missing.", path=path, field="radius", fix="give the particle radius in m, "
+                          "e.g. radius: 32.1e-6.")
+    if radius > 1e-2:
+        raise root.get("radius").error(f"{radius} m is not a powder particle radius.",
+                                       fix="give the radius in metres, e.g. 32.1e-6 for 32.1 µm.")
+    if fluidity is None or separation_distance is None:
+        published = materials.published(name, state, radius)
+        missing = "parameters.fluidity" if fluidity is None else "parameters.separation_distance"
+        if published is None or formulation != "reference":
+            raise ConfigError("is missing.", path=path, field=missing,
+                              fix="give parameters: {separation_distance: M, fluidity: 1/(Pa s)}.")
+        fluidity = fluidity if fluidity is not None else float(published["fluidity"])
+        if separation_distance is None:
+            separation_distance = float(published["separation_distance"])
+    t_end = root.number("t_end", 20.0, positive=True, unit="s")
+    output_interval = root.number("output_interval", 1.0 / 6.0, positive=True, unit="s")
+    if output_interval > t_end:
+        raise root.get("output_interval").error(f"({output_interval} s) is longer than t_end ({t_end} s).")
+    engine = root.section("engine", {"timeout_s"})
+    timeout_s = engine.number("timeout_s", 600.0, positive=True, unit="s") if engine else 600.0
+    return Config(path=path, material=name, state=state, radius=radius, formulation=formulation,
+                  fluid_limit=fluid_limit, fluidity=fluidity, separation_distance=separation_distance,
+                  t_end=t_end, output_interval=output_interval, system=system,
+                  material_values=material_values, timeout_s=timeout_s, calibration=calibration,
+                  raw=yaml.safe_load(path.read_text()))
+
+
+def _calibration(sec: Section, config_path: Path) -> CalibrationSettings:
+    data_node = sec.get("data")
+    if data_node is None or not isinstance(data_node.value, list) or not data_node.value:
+        raise (data_node or sec.node).error("needs a list of measured curves.",
+                                            fix="write data: [{file: PATH, radius: M}].")
+    data = []
+    for item in data_node.value:
+        entry = Section(item, {"file", "radius", "label"})
+        file_node = entry.get("file")
+        if file_node is None:
+            raise item.error("has no 'file'.", fix="give the measured curve's CSV path.")
+        file_path = (config_path.parent / str(file_node.value)).resolve()
+        radius = entry.number("radius", None, positive=True, unit="m")
+        data.append(read_curve(file_path, radius=radius, node=file_node, label=entry.string("label")))
+    params_node = sec.get("parameters")
+    if params_node is None:
+        raise sec.node.error("needs 'parameters' with their boxes.",
+                             fix="write parameters: {fluidity: {param_min: .., param_max: ..}, ...}.")
+    params = Section(params_node, set(CALIBRATED_PARAMETERS))
+    boxes = []
+    for name in params.node.value:
+        box = Section(params.get(name), {"param_min", "param_max", "log_scale"})
+        lo = box.number("param_min", None, positive=True)
+        hi = box.number("param_max", None, positive=True)
+        if lo is None or hi is None:
+            raise box.node.error("needs both param_min and param_max.")
+        if not hi > lo:
+            raise box.get("param_max").error(f"param_max ({hi}) must be larger than param_min ({lo}); the box "
+                                             "is inverted or empty.", fix="swap or widen the bounds.")
+        boxes.append(ParameterBox(name, lo, hi, box.boolean("log_scale", False)))
+    if not boxes:
+        raise params.node.error("names no parameter.", fix="calibrate separation_distance and/or fluidity.")
+    ess = sec.number("ess_target", 0.3, positive=True)
+    if ess >= 1.0:
+        raise sec.get("ess_target").error("must lie in (0, 1).")
+    return CalibrationSettings(
+        data=tuple(data), parameters=tuple(boxes),
+        num_samples=sec.integer("num_samples", 50, minimum=2),
+        max_iterations=sec.integer("max_iterations", 10, minimum=1),
+        ess_target=ess,
+        tol=sec.number("tol", 0.01, positive=True),
+        sigma_tol=sec.number("sigma_tol", 1e-4, positive=True),
+        sigma_start=sec.number("sigma_start", 0.7, positive=True),
+        seed=sec.integer("seed", 0, minimum=0),
+        max_components=sec.integer("max_components", 5, minimum=1),
+        covariance_type=sec.choice("covariance_type", "full", ("full", "tied", "diag", "spherical")),
+        inside_box=sec.boolean("inside_box", True),
+        skip_zero_time=sec.boolean("skip_zero_time", True),
+    )
+
+
+def read_curve(path: Path, *, radius: float | None = None, node: Node | None = None,
+               label: str | None = None) -> DataSet:
+    """Read a measured a/R(t) CSV (columns time_s, a_over_R; '#' header with particle_radius_R_m)."""
+    def fail(message: str, fix: str, line: int | None = None) -> ConfigError:
+        return ConfigError(message, path=path, line=line, field="a_over_R" if "a/R" in message else None, fix=fix)
+
+    if not path.is_file():
+        where = node.error if node is not None else (lambda m, fix=None: ConfigError(m, path=path, fix=fix))
+        raise where(f"the data file {path} does not exist.", fix="check the path (it is relative to the "
+                    "config file); measured curves live in ../shared/data/neck_growth/.")
+    header_radius = None
+    times, ratios = [], []
+    header_seen = False
+    for number, line in enumerate(path.read_text().splitlines(), start=1):
+        text = line.strip()
+        if not text:
+            continue
+        if text.startswith("#"):
+            if "particle_radius_R_m:" in text:
+                try:
+                    header_radius = float(text.split("particle_radius_R_m:")[1].split()[0])
+                except (ValueError, IndexError):
+                    pass
+            continue
+        cells = [c.strip() for c in text.split(",")]
+        if not header_seen:
+            header_seen = True
+            if cells[:2] == ["time_s", "a_over_R"]:
+                continue
+            raise fail(f"line {number} should be the column header 'time_s,a_over_R'.",
+                       "add the header line; times in s, neck ratio a/R dimensionless.", number)
+        try:
+            t, y = float(cells[0]), float(cells[1])
+        except (ValueError, IndexError):
+            raise fail(f"line {number} is not two numbers: {text!r}.",
+                       "each row is 'time_s,a_over_R' with plain numbers.", number) from None
+        if not (math.isfinite(t) and math.isfinite(y)):
+            raise fail(f"line {number} holds a non-finite value.", "remove or correct it.", number)
+        if y < 0:
+            raise fail(f"line {number}: a/R = {y} is negative.", "a neck ratio is >= 0; correct the value.",
+                       number)
+        if times and t <= times[-1]:
+            raise fail(f"line {number}: time {t} s does not increase (previous {times[-1]} s); times must be "
+                       "strictly increasing.", "sort the rows by time and remove duplicates.", number)
+        times.append(t)
+        ratios.append(y)
+    if not times:
+        raise fail("the data file has no data rows.", "add rows 'time_s,a_over_R' after the header.")
+    chosen = radius if radius is not None else header_radius
+    if chosen is None:
+        raise fail("gives no particle radius.", "add radius: M to its entry in the config, or a "
+                   "'# particle_radius_R_m: ...' header line.")
+    return DataSet(path=path, radius=chosen, time_s=tuple(times), neck_ratio=tuple(ratios),
+                   label=label or path.stem)

@@ -1,0 +1,1 @@
+"""The LIGGGHTS engine: build, locate, run and parse."""

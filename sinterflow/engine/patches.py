@@ -1,0 +1,72 @@
+"""Source changes that LIGGGHTS 3.8.0 (Debian's orig tarball) needs to build with GCC 12.
+
+Each patch replaces one exact text exactly once; a patch that does not apply is an error,
+so that a changed upstream source is noticed instead of silently mis-built.  The patched
+files are part of LIGGGHTS and stay under its licence (GPL-2.0-or-later).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from sinterflow.errors import BuildError
+
+
+@dataclass(frozen=True)
+class TextPatch:
+    """Replace `old` by `new` in `path` (relative to LIGGGHTS' src/), exactly once."""
+
+    path: str
+    old: str
+    new: str
+    why: str
+
+
+PATCHES: tuple[TextPatch, ...] = (
+    TextPatch(
+        "utils.h",
+        "return static_cast< std::ostringstream & >(( std::ostringstream() << std::dec << a ) ).str();",
+        "std::ostringstream oss; oss << std::dec << a; return oss.str();",
+        "GCC 12 rejects the cast of a temporary stream to an lvalue reference",
+    ),
+    TextPatch(
+        "finish.cpp",
+        "if (neighbor->lists[m]->numneigh > 0) {",
+        "if (neighbor->lists[m]->numneigh != NULL) {",
+        "GCC 12 rejects an ordered comparison of a pointer with zero",
+    ),
+)
+
+# Files removed before building: they need VTK, which the serial build leaves out.
+REMOVED_FILES: tuple[str, ...] = ("dump_mesh_vtk.cpp", "dump_mesh_vtk.h")
+
+# Only the contact-model combinations sinterflow uses are compiled (lammps.cpp instantiates
+# every whitelisted combination; the full list dominates the build time).
+WHITELIST = "GRAN_MODEL(SINTERING, TANGENTIAL_OFF, COHESION_OFF, ROLLING_OFF, SURFACE_DEFAULT)\n"
+
+
+def fingerprint() -> str:
+    """A stable text describing every source change (part of the engine's cache key)."""
+    parts = [f"{p.path}\0{p.old}\0{p.new}" for p in PATCHES]
+    parts += [f"rm\0{name}" for name in REMOVED_FILES]
+    parts.append(f"whitelist\0{WHITELIST}")
+    return "\n".join(parts)
+
+
+def apply_patches(src_dir: Path) -> None:
+    """Apply every patch to an unpacked LIGGGHTS src/ directory."""
+    for patch in PATCHES:
+        target = src_dir / patch.path
+        text = target.read_text(encoding="latin-1")
+        count = text.count(patch.old)
+        if count != 1:
+            raise BuildError(
+                f"Patch for {target} ({patch.why}) expected its text exactly once and found it {count} times. "
+                "Fix: this LIGGGHTS source is not the 3.8.0 release sinterflow supports; pass --source with "
+                "Debian's liggghts 3.8.0 orig tarball."
+            )
+        target.write_text(text.replace(patch.old, patch.new), encoding="latin-1")
+    for name in REMOVED_FILES:
+        (src_dir / name).unlink(missing_ok=True)
+    (src_dir / "style_contact_model.whitelist").write_text(WHITELIST)

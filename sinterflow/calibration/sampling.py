@@ -70,7 +70,7 @@ def to_unit(values: np.ndarray, lower: Sequence[float], upper: Sequence[float],
 
 @dataclass
 class GaussianMixture:
-    """Gaussian mixture in unit (box-normalised) coordinates: weights (K,), means (K, d), covariances (K, d, d)."""
+    """Gaussian mixture in unit (box) coordinates: weights (K,), means (K, d), covariances (K, d, d)."""
 
     weights: np.ndarray
     means: np.ndarray

@@ -17,9 +17,9 @@ t = x² R / (8 C1 γ) from eq. (8), eq. (7) becomes x^7 = (63π³/64) (δc/R)² 
     a_vis/R = (63π³/64)^(1/5) (δc/R)^(2/5) = (63π³)^(1/5) (δc / (8R))^(2/5)      (eq. 17, as printed)
     t_vis   = (a_vis/R)² R / (8 C1 γ) = (63π³)^(2/5) 2^(-27/5) (δc/R)^(4/5) R / (C1 γ)
 
-Eq. (16) of the paper, t_vis = (1/16) (63π³/2)^(2/5) (R / (C1 W)) (δc/R)^(4/5), is the same expression when its
-W is the work of adhesion W = 2γ. The crossing ignores stage 1: it is the regime change of the three-stage law
-only when a_vis > a0 (true for all materials of spec §7).
+Eq. (16) of the paper, t_vis = (1/16) (63π³/2)^(2/5) (R / (C1 W)) (δc/R)^(4/5), is the same expression when
+its W is the work of adhesion W = 2γ. The crossing ignores stage 1: it is the regime change of the three-stage
+law only when a_vis > a0 (true for all materials of spec §7).
 
 Frenkel baselines (spec §6)
 ---------------------------
@@ -42,7 +42,8 @@ by a factor (2/3)^(1/2) ≈ 0.816 at early times). The factor 3/2 of Frenkel's l
 2/3 of the one above. A "modified Frenkel" model is meant to be Frenkel's law at early times plus the
 volume-conserving geometry at late times, so this module implements by default the corrected rate
 
-    dθ/dt = (3/2) · (P),   i.e.  (γ / (R0 η)) 3 · 2^(-8/3) cos θ sin θ (2 − cos θ)^(1/3) / ((1 − cos θ)(1 + cos θ)^(1/3))
+    dθ/dt = (3/2) · (P)
+          = (γ / (R0 η)) 3 · 2^(-8/3) cos θ sin θ (2 − cos θ)^(1/3) / ((1 − cos θ)(1 + cos θ)^(1/3))
 
 whose small-angle limit is exactly θ² = 3 γ t / (2 η R0). The printed rate stays available as
 ``form="printed"``. The two differ only by the time scale: printed(t, η) = corrected(t, 3η/2), so a viscosity
@@ -52,7 +53,8 @@ was not available to check against; the check above is against the model's own g
 Reported neck ratio: a/R0 = sin θ · R(θ)/R0, the neck radius over the ORIGINAL particle radius, because
 measured curves (and the DEM's a/R = sqrt(δ/R)) divide by the fixed initial radius, and only then does the
 curve end at the full-coalescence value 2^(1/3) (θ → π/2, R → 2^(1/3) R0); sin θ alone, the neck radius over
-the growing current radius, would end at 1. θ approaches π/2 exponentially (dθ/dt ∝ cos θ), never in finite time.
+the growing current radius, would end at 1. θ approaches π/2 exponentially (dθ/dt ∝ cos θ), never in finite
+time.
 """
 
 from __future__ import annotations
@@ -94,7 +96,7 @@ ModifiedFrenkelForm = Literal["corrected", "printed"]
 # Multiplier on the printed rate (P) of the module docstring; "corrected" reduces to Frenkel's law.
 _MODIFIED_FRENKEL_RATE_FACTOR = {"corrected": 1.5, "printed": 1.0}
 
-# Below this neck angle [rad] the small-angle solution is used instead of the ODE (relative error ~ θ⁴ ≈ 1e-12).
+# Below this neck angle [rad] the small-angle solution replaces the ODE (relative error ~ θ⁴ ≈ 1e-12).
 _SMALL_ANGLE = 1.0e-3
 # Beyond this dimensionless time k·τ, π/2 − θ < 1e-30: the neck angle is π/2 to double precision.
 _SATURATED_SCALED_TIME = 200.0
@@ -115,7 +117,7 @@ def _like_input(values: np.ndarray, t: ArrayLike) -> float | np.ndarray:
 
 
 def jkr_neck_ratio(radius: float, compliance: float, surface_tension: float) -> float:
-    """Stage-1 JKR neck ratio a0/R [-] from radius [m], compliance C0 [1/Pa], surface tension [N/m] (eq. 1)."""
+    """Stage-1 JKR neck ratio a0/R [-]; radius [m], compliance C0 [1/Pa], surface tension γ [N/m] (eq. 1)."""
     return (9.0 * math.pi * compliance * surface_tension / radius) ** (1.0 / 3.0)
 
 
@@ -149,7 +151,8 @@ def three_stage_neck_ratio(t: ArrayLike, radius: float, compliance: float, surfa
                            fluidity: float, separation_distance: float,
                            plateau: float | None = FULL_COALESCENCE_NECK_RATIO) -> float | np.ndarray:
     """Three-stage neck ratio max(a0, a1, a2)/R [-] at times t [s], capped at plateau (None: no cap) (§3b)."""
-    neck_ratio = _three_stages(t, radius, compliance, surface_tension, fluidity, separation_distance).max(axis=0)
+    stages = _three_stages(t, radius, compliance, surface_tension, fluidity, separation_distance)
+    neck_ratio = stages.max(axis=0)
     if plateau is not None:
         neck_ratio = np.minimum(neck_ratio, plateau)
     return _like_input(neck_ratio, t)
@@ -157,7 +160,7 @@ def three_stage_neck_ratio(t: ArrayLike, radius: float, compliance: float, surfa
 
 def three_stage_regime(t: ArrayLike, radius: float, compliance: float, surface_tension: float,
                        fluidity: float, separation_distance: float) -> int | np.ndarray:
-    """Dominant stage at times t [s]: 1 (JKR), 2 (visco-elastic) or 3 (viscous); ties go to the lower stage."""
+    """Dominant stage at times t [s]: 1 (JKR), 2 (visco-elastic) or 3 (viscous), as an int or int array."""
     stages = _three_stages(t, radius, compliance, surface_tension, fluidity, separation_distance)
     regime = np.argmax(stages, axis=0) + 1  # argmax returns the first maximum: ties go to the lower stage
     return int(regime) if np.ndim(t) == 0 else regime
@@ -203,7 +206,7 @@ def frenkel_neck_ratio(t: ArrayLike, radius: float, surface_tension: float,
 def _angle_rate(neck_angle: np.ndarray | float, rate_factor: float) -> np.ndarray | float:
     """dθ/dτ [rad] of the modified Frenkel model in τ = γt/(R0 η); rate_factor multiplies the printed (P)."""
     c, s = np.cos(neck_angle), np.sin(neck_angle)
-    # (P) with sin θ / (1 − cos θ) = (1 + cos θ) / sin θ, which avoids the cancellation in 1 − cos θ at small θ
+    # (P) with sin θ / (1 − cos θ) = (1 + cos θ) / sin θ: no cancellation in 1 − cos θ at small θ
     return rate_factor * 2.0 ** (-5.0 / 3.0) * c * (1.0 + c) ** (2.0 / 3.0) * (2.0 - c) ** (1.0 / 3.0) / s
 
 
@@ -218,22 +221,27 @@ def _neck_ratio_of_angle(neck_angle: np.ndarray | float) -> np.ndarray | float:
     return np.sin(neck_angle) * (4.0 / ((1.0 + c) ** 2 * (2.0 - c))) ** (1.0 / 3.0)
 
 
+def _log_time_angle_rate(log_scaled_time: float, state: np.ndarray) -> list[float]:
+    """dθ/du [rad] with u = ln(k·τ): the printed rate (P) times k·τ, for solve_ivp (scalar state)."""
+    return [math.exp(log_scaled_time) * float(_angle_rate(state[0], 1.0))]
+
+
 def _modified_frenkel_angle(dimensionless_time: np.ndarray, rate_factor: float) -> np.ndarray:
     """Neck angle θ [rad] at dimensionless times τ = γt/(R0 η) ≥ 0 (any order, any shape)."""
     tau = np.asarray(dimensionless_time, dtype=float)
     scaled = rate_factor * tau  # θ depends on k·τ only
-    angle = np.sqrt(_small_angle_squared(np.minimum(scaled, _SMALL_ANGLE**2)))
+    start = _SMALL_ANGLE**2
+    angle = np.sqrt(_small_angle_squared(np.minimum(scaled, start)))
     angle = np.where(scaled >= _SATURATED_SCALED_TIME, 0.5 * math.pi, angle)
-    ode = (scaled > _SMALL_ANGLE**2) & (scaled < _SATURATED_SCALED_TIME)
+    ode = (scaled > start) & (scaled < _SATURATED_SCALED_TIME)
     if ode.any():
-        scaled_eval, inverse = np.unique(scaled[ode], return_inverse=True)
-        start = _SMALL_ANGLE**2
-        solution = solve_ivp(lambda _s, y: _angle_rate(y, 1.0), (start, scaled_eval[-1]),
+        # integrate in u = ln(k·τ): the solution spans decades of time, and steps are uniform in ln τ
+        log_eval, inverse = np.unique(np.log(scaled[ode]), return_inverse=True)
+        solution = solve_ivp(_log_time_angle_rate, (math.log(start), log_eval[-1]),
                              [math.sqrt(_small_angle_squared(np.array(start)))], method="DOP853",
-                             t_eval=scaled_eval, rtol=1e-11, atol=1e-14)
+                             t_eval=log_eval, rtol=1e-11, atol=1e-14)
         if not solution.success:  # pragma: no cover - DOP853 on this smooth, bounded ODE does not fail
             raise RuntimeError(f"modified Frenkel integration failed: {solution.message}")
-        angle = angle.copy()
         angle[ode] = solution.y[0][inverse.ravel()]
     return angle
 
@@ -256,9 +264,11 @@ def modified_frenkel_time_to(neck_ratio: float, radius: float, surface_tension: 
         return math.inf
     rate_factor = _MODIFIED_FRENKEL_RATE_FACTOR[form]
     # a/R0(θ) increases on [0, π/2] (sin θ and R(θ) both do), so the angle is a unique root
-    angle = brentq(lambda x: _neck_ratio_of_angle(x) - neck_ratio, 0.0, 0.5 * math.pi, xtol=1e-15, rtol=1e-15)
+    angle = brentq(lambda x: _neck_ratio_of_angle(x) - neck_ratio, 0.0, 0.5 * math.pi,
+                   xtol=1e-15, rtol=1e-15)
     # τ(θ) = ∫ dθ / (dθ/dτ); the integrand ~ θ/k → 0 at θ → 0 and is integrable up to any θ < π/2
-    tau, _ = quad(lambda x: 1.0 / _angle_rate(x, rate_factor), 0.0, angle, epsabs=0.0, epsrel=1e-12, limit=200)
+    tau, _ = quad(lambda x: 1.0 / _angle_rate(x, rate_factor), 0.0, angle,
+                  epsabs=0.0, epsrel=1e-12, limit=200)
     return tau * radius * viscosity / surface_tension
 
 
@@ -273,14 +283,14 @@ def fit_frenkel_viscosity(time_s: ArrayLike, neck_ratio: ArrayLike, radius: floa
       [1e-2, 1e8] Pa s: an 81-point log grid first (so the global minimum is bracketed), then a bounded
       Brent search (scipy.optimize.minimize_scalar) between the grid neighbours of the best grid point.
     - ``method="max_overlap"``: the paper's "best approximation at the maximum overlap": the model is made to
-      pass exactly through one data point, the earliest point at the maximum a/R. For the original model, whose
-      a/R is unbounded, that is the data maximum itself: η = 3γt/(2R (a/R)²). For the modified model, whose
-      a/R only tends to 2^(1/3), only points with a/R < MAX_OVERLAP_FRACTION · 2^(1/3) (0.95 · 1.26 ≈ 1.197)
-      are eligible: the model time is inverted there (modified_frenkel_time_to), and above that level a 1 %
-      error in a/R would become more than 10 % in η.
+      pass exactly through one data point, the earliest point at the maximum a/R. For the original model,
+      whose a/R is unbounded, that is the data maximum itself: η = 3γt/(2R (a/R)²). For the modified model,
+      whose a/R only tends to 2^(1/3), only points with a/R < MAX_OVERLAP_FRACTION · 2^(1/3) (0.95 · 1.26 ≈
+      1.197) are eligible: the model time is inverted there (modified_frenkel_time_to); at that level a 1 %
+      error in a/R already makes about 9 % in η, and it diverges towards 2^(1/3).
 
-    Returns a dict: ``viscosity`` [Pa s], ``rmse`` (root-mean-square a/R residual over the t > 0 points, for both
-    methods), ``model``, ``method``, ``points_used`` (points that determined η: all t > 0 points, or 1).
+    Returns a dict: ``viscosity`` [Pa s], ``rmse`` (root-mean-square a/R residual over the t > 0 points, for
+    both methods), ``model``, ``method``, ``points_used`` (points that determined η: all t > 0 points, or 1).
     """
     time = np.asarray(time_s, dtype=float).ravel()
     measured = np.asarray(neck_ratio, dtype=float).ravel()
@@ -309,7 +319,8 @@ def fit_frenkel_viscosity(time_s: ArrayLike, neck_ratio: ArrayLike, radius: floa
         else:
             eligible = (measured > 0.0) & (measured < MAX_OVERLAP_FRACTION * FULL_COALESCENCE_NECK_RATIO)
         if not eligible.any():
-            raise ValueError(f"no data point with a usable neck ratio for a max_overlap fit of the {model} model")
+            raise ValueError(f"no data point with a usable neck ratio for a max_overlap fit of the {model} "
+                             "model")
         index = np.flatnonzero(eligible)[np.argmax(measured[eligible])]  # earliest point at the maximum
         match_time, match_ratio = time[index], measured[index]
         if model == "original":
@@ -322,7 +333,8 @@ def fit_frenkel_viscosity(time_s: ArrayLike, neck_ratio: ArrayLike, radius: floa
         def sum_of_squares(log_viscosity: float) -> float:
             return float(np.sum((curve(math.exp(log_viscosity)) - measured) ** 2))
 
-        grid = np.linspace(math.log(_VISCOSITY_BOUNDS[0]), math.log(_VISCOSITY_BOUNDS[1]), _COARSE_GRID_POINTS)
+        low_bound, high_bound = (math.log(x) for x in _VISCOSITY_BOUNDS)
+        grid = np.linspace(low_bound, high_bound, _COARSE_GRID_POINTS)
         costs = np.array([sum_of_squares(x) for x in grid])
         best = int(np.argmin(costs))
         low, high = grid[max(best - 1, 0)], grid[min(best + 1, grid.size - 1)]

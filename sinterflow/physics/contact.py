@@ -1,0 +1,163 @@
+"""A plain-Python implementation of the sintering contact law, only to cross-check the engine.
+
+It integrates two equal spheres the way LIGGGHTS' fix nve/sphere does (velocity Verlet: half kick,
+drift, force, half kick; the set-up force at step 0 does not update the contact history) with the
+normal force of spec section 2 and the rates of spec section 3.  It is deliberately a scalar loop
+written from the specification, separate from the C++ model, and never used to produce results.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from sinterflow.physics.parameters import PairParameters, time_grid
+
+PI3 = math.pi**3
+
+
+@dataclass(frozen=True)
+class LawConstants:
+    """Per-pair constants of the law, computed once (spec 2 and 3)."""
+
+    k1: float
+    k2max: float
+    kc: float
+    gamma_n: float
+    fluid_limit: float      # delta_f [m]
+    slope: float            # dk [1/m]
+    adhesive_force: float   # Fa [N]
+    r_star: float
+    diameter: float         # D = 2 R*
+    consistent: bool
+    # reference formulation
+    fhat: float
+    rho0: float
+    rho_vis: float
+    k_visc: float           # K of regime 2
+    rate3_prefactor: float  # 8 C1 gamma / R*
+    # consistent formulation
+    a0_squared: float       # (a0/R)^2
+    stage2: float           # A in (a1/R)^7 = A t
+    stage3: float           # B in (a2/R)^2 = B t
+
+
+def law_constants(p: PairParameters) -> LawConstants:
+    """The constants of the law for one pair of equal spheres."""
+    r_star = p.radius / 2.0
+    diameter = 2.0 * r_star
+    k1 = p.loading_stiffness
+    k2max = p.unloading_ratio * k1
+    factor = k2max / (k2max - k1) if p.fluid_limit == "reference" else 1.0
+    fluid_limit = factor * p.plasticity_depth * diameter
+    slope = (k2max / k1 - 1.0) / fluid_limit
+    gamma, c1, dc, c0 = p.surface_tension, p.fluidity, p.separation_distance, p.compliance
+    a0_squared = (9.0 * math.pi * c0 * gamma / diameter) ** (2.0 / 3.0)
+    if p.formulation == "consistent":
+        # spec 3b: Fa is the virgin-branch elastic force at delta0 = D (a0/R)^2
+        delta0 = diameter * a0_squared
+        dp0 = delta0 / (1.0 + 1.0 / (slope * delta0))
+        adhesive_force = k1 * (1.0 + slope * dp0) * (delta0 - dp0)
+    else:
+        adhesive_force = p.adhesion * diameter
+    return LawConstants(
+        k1=k1, k2max=k2max, kc=p.cohesion_ratio * k1, gamma_n=p.damping, fluid_limit=fluid_limit, slope=slope,
+        adhesive_force=adhesive_force, r_star=r_star, diameter=diameter, consistent=p.formulation == "consistent",
+        fhat=p.adhesion,
+        rho0=(9.0 * math.pi * c0 * gamma / r_star) ** (1.0 / 3.0),
+        rho_vis=(63.0 * PI3) ** 0.2 * (dc / (4.0 * r_star)) ** 0.4,
+        k_visc=(63.0 * PI3 / 16.0) ** (2.0 / 7.0) * (dc / r_star) ** (2.0 / 7.0) * (c1 * gamma / r_star) ** (2.0 / 7.0),
+        rate3_prefactor=8.0 * c1 * gamma / r_star,
+        a0_squared=a0_squared,
+        stage2=(63.0 * PI3 / 16.0) * (dc / diameter) ** 2 * (2.0 * c1 * gamma / diameter),
+        stage3=8.0 * c1 * gamma / diameter,
+    )
+
+
+def plastic_rate(c: LawConstants, overlap: float, normal_force: float) -> tuple[float, int]:
+    """(d delta_p / dt [m/s], regime) at the current overlap and visco-elastic force (spec 3)."""
+    if c.consistent:
+        ratio_sq = overlap / c.diameter
+        if ratio_sq <= c.a0_squared:
+            return 0.0, 1
+        t2 = ratio_sq**3.5 / c.stage2
+        t3 = ratio_sq / c.stage3
+        if t2 <= t3:  # the smaller pseudo-time: the stage that reaches this overlap first
+            return (2.0 / 7.0) * overlap / t2 * normal_force / c.adhesive_force, 2
+        return c.diameter * c.stage3 * normal_force / c.adhesive_force, 3
+    rs = c.r_star
+    rho = math.sqrt(2.0 * overlap / rs)
+    if rho < c.rho0:
+        return 0.0, 1
+    if rho <= c.rho_vis:
+        pseudo_time = (8.0 * overlap / (rs * c.k_visc)) ** 3.5
+        return rs * c.k_visc * (2.0 / 7.0) * pseudo_time ** (-5.0 / 7.0) * normal_force / c.fhat, 2
+    theta = math.atan(rho)
+    cs, sn = math.cos(theta), math.sin(theta)
+    k1t = math.tan(theta) / 2.0 - (sn / 6.0) * ((2.0 * (2.0 - cs) + (1.0 + cs)) / (1.0 + cs)) * (2.0 - cs)
+    theta_dot = c.rate3_prefactor * 2.0 ** (-5.0 / 3.0) * cs * sn / (
+        k1t**2 * (2.0 - cs) ** (5.0 / 3.0) * (1.0 + cs) ** (4.0 / 3.0))
+    g = (2.0 * rs * (4.0 / ((1.0 + cs) ** 2 * (2.0 - cs))) ** (2.0 / 3.0) * sn * cs * theta_dot
+         - 4.0 * 2.0 ** (1.0 / 3.0) * sn**3 * theta_dot * (cs - 1.0) / ((1.0 + cs) ** (7.0 / 3.0) * (2.0 - cs) ** (5.0 / 3.0)))
+    return g * 2.0 * rs * normal_force / c.fhat, 3
+
+
+def contact_force(c: LawConstants, overlap: float, normal_velocity: float, plastic_overlap: float,
+                  dt: float) -> tuple[float, float, float, int]:
+    """(force pushing apart [N], f_n [N], updated delta_p [m], regime) for one step (spec 2, steps 1-8)."""
+    k2hat = c.k1 * (1.0 + c.slope * plastic_overlap)
+    loading = overlap / (1.0 + 1.0 / (c.slope * overlap))
+    plastic_overlap = max(plastic_overlap, min(loading, c.fluid_limit))
+    elastic = k2hat * (overlap - plastic_overlap)
+    if elastic < -c.kc * overlap:
+        plastic_overlap = (1.0 + c.kc / k2hat) * overlap
+        elastic = -c.kc * overlap
+    fn = elastic - c.gamma_n * normal_velocity
+    rate, regime = plastic_rate(c, overlap, fn)
+    plastic_overlap = min(max(plastic_overlap + rate * dt, 0.0), c.fluid_limit)
+    return fn - c.adhesive_force, fn, plastic_overlap, regime
+
+
+def integrate_pair(p: PairParameters, *, t_end: float, output_interval: float,
+                   dt: float | None = None) -> dict[str, np.ndarray]:
+    """Two equal spheres from centres at +-(1 - 1e-5) R, at rest: outputs every output_interval."""
+    auto_dt, per_output, outputs = time_grid(p, t_end, output_interval)
+    if dt is None:
+        dt = auto_dt
+    else:
+        per_output = max(1, round(output_interval / dt))
+        dt = output_interval / per_output
+    c = law_constants(p)
+    mass = p.mass
+    distance = 2.0 * (1.0 - 1e-5) * p.radius   # centre distance
+    rel_velocity = 0.0                          # v2 - v1 along the line of centres (> 0 separating)
+    plastic = 0.0
+    # set-up force: history not updated (LIGGGHTS computes it with shearupdate off)
+    force, fn, _, regime = contact_force(c, 2.0 * p.radius - distance, 0.0, plastic, dt)
+    half = 0.5 * dt
+    out = {k: np.zeros(outputs + 1) for k in ("time_s", "neck_ratio", "plastic_overlap", "normal_force", "regime")}
+    out["regime"][0] = 1
+    out["neck_ratio"][0] = math.sqrt((2.0 * p.radius - distance) / p.radius)
+    step = 0
+    for k in range(1, outputs + 1):
+        for _ in range(per_output):
+            # each particle: v += dt/2 F/m (equal and opposite), so v2 - v1 changes by dt F/m
+            rel_velocity += 2.0 * half * force / mass
+            distance += dt * rel_velocity
+            overlap = 2.0 * p.radius - distance
+            if overlap > 0:
+                force, fn, plastic, regime = contact_force(c, overlap, rel_velocity, plastic, dt)
+            else:
+                force, fn, plastic, regime = 0.0, 0.0, 0.0, 0
+            rel_velocity += 2.0 * half * force / mass
+            step += 1
+        overlap = max(2.0 * p.radius - distance, 0.0)
+        out["time_s"][k] = step * dt
+        out["neck_ratio"][k] = math.sqrt(overlap / p.radius)
+        out["plastic_overlap"][k] = plastic
+        out["normal_force"][k] = fn
+        out["regime"][k] = regime
+    out["dt"] = np.array(dt)
+    return out

@@ -1,0 +1,47 @@
+"""Shared fixtures: the built engine, the shared measured data, fake engines for failure tests."""
+
+from __future__ import annotations
+
+import os
+import stat
+from pathlib import Path
+
+import pytest
+
+from sinterflow.paths import PROJECT_DIR
+
+SHARED_DATA = (PROJECT_DIR.parent / "shared" / "data" / "neck_growth").resolve()
+EXP91D = SHARED_DATA / "raw" / "PA12_virgin_R32.10um_exp91D.csv"
+
+
+@pytest.fixture(scope="session")
+def engine():
+    """The LIGGGHTS engine with the sintering model; fails (not skips) when it has not been built."""
+    from sinterflow.engine.profile import find_engine
+
+    return find_engine()
+
+
+@pytest.fixture
+def fake_engine(tmp_path):
+    """Factory: an executable that answers -h like LIGGGHTS and then runs the given shell body."""
+
+    def make(body: str) -> Path:
+        path = tmp_path / "fake_liggghts"
+        path.write_text(
+            "#!/bin/sh\n"
+            'if [ "$1" = "-h" ]; then echo "LIGGGHTS (Version LIGGGHTS-PUBLIC 3.8.0, fake)"; '
+            "echo sintering; exit 0; fi\n" + body + "\n"
+        )
+        path.chmod(path.stat().st_mode | stat.S_IXUSR | stat.S_IXGRP | stat.S_IXOTH)
+        return path
+
+    return make
+
+
+@pytest.fixture
+def clean_env(monkeypatch, tmp_path):
+    """No engine override and an empty cache."""
+    monkeypatch.delenv("SINTERFLOW_LIGGGHTS", raising=False)
+    monkeypatch.setenv("SINTERFLOW_HOME", str(tmp_path / "home"))
+    return os.environ

@@ -178,7 +178,7 @@ class CalibrationSettings:
     """The filter's settings (bayesian-filter.md)."""
 
     data: tuple[DataSet, ...]
-    parameters: tuple[ParameterBox, ...]
+    boxes: dict[str, tuple[ParameterBox, ...]]   # formulation -> parameter boxes
     num_samples: int = 50
     max_iterations: int = 10
     ess_target: float = 0.3
@@ -191,6 +191,10 @@ class CalibrationSettings:
     inside_box: bool = True
     skip_zero_time: bool = True
 
+    def parameters(self, formulation: str) -> tuple[ParameterBox, ...]:
+        """The boxes for a formulation."""
+        return self.boxes[formulation]
+
 
 @dataclass(frozen=True)
 class Config:
@@ -202,8 +206,7 @@ class Config:
     radius: float
     formulation: str
     fluid_limit: str
-    fluidity: float
-    separation_distance: float
+    parameter_values: dict[str, dict[str, float]]   # formulation -> {fluidity, separation_distance}
     t_end: float
     output_interval: float
     system: dict[str, float]
@@ -212,13 +215,42 @@ class Config:
     calibration: CalibrationSettings | None = None
     raw: dict = field(default_factory=dict, compare=False)
 
+    def values_for(self, formulation: str | None = None) -> dict[str, float]:
+        """δc and C1 for a formulation: the config's, else (reference) the paper's Table 4/5."""
+        formulation = formulation or self.formulation
+        values = dict(self.parameter_values.get(formulation, {}))
+        if len(values) < 2 and formulation == "reference":
+            published = materials.published(self.material, self.state, self.radius)
+            if published is not None:
+                values.setdefault("fluidity", float(published["fluidity"]))
+                values.setdefault("separation_distance", float(published["separation_distance"]))
+        missing = [k for k in CALIBRATED_PARAMETERS if k not in values]
+        if missing:
+            block = "parameters" if formulation == self.formulation else f"parameters.{formulation}"
+            raise ConfigError(f"gives no {', '.join(missing)} for the {formulation} formulation.", path=self.path,
+                              field=block, fix=f"add {block}: {{separation_distance: M, fluidity: 1/(Pa s)}}, "
+                              "or pass --fluidity and --separation-distance.")
+        return values
+
     def pair(self, **overrides) -> PairParameters:
-        """The pair parameters of this config, with optional overrides (radius, fluidity, ...)."""
-        values = {"radius": self.radius, "fluidity": self.fluidity,
-                  "separation_distance": self.separation_distance, "formulation": self.formulation}
+        """The pair parameters of this config, with optional overrides (radius, fluidity, formulation...)."""
+        formulation = overrides.get("formulation") or self.formulation
+        values = {"radius": self.radius, "formulation": formulation}
+        if overrides.get("fluidity") is None or overrides.get("separation_distance") is None:
+            values.update(self.values_for(formulation))
         values.update({k: v for k, v in overrides.items() if v is not None})
         return make_pair_parameters(system=self.system, material=self.material_values,
                                     fluid_limit=self.fluid_limit, **values)
+
+    @property
+    def fluidity(self) -> float:
+        """C1 of the config's own formulation."""
+        return self.values_for()["fluidity"]
+
+    @property
+    def separation_distance(self) -> float:
+        """δc [m] of the config's own formulation."""
+        return self.values_for()["separation_distance"]
 
 
 TOP_KEYS = {"material", "state", "radius", "formulation", "fluid_limit", "parameters", "t_end",
@@ -256,11 +288,6 @@ def load_config(path: str | Path) -> Config:
                                                          "collisions.", fix="use 0.02 (tc/50).")
     formulation = root.choice("formulation", "consistent", FORMULATIONS)
     fluid_limit = root.choice("fluid_limit", "reference", FLUID_LIMITS)
-    params = root.section("parameters", set(CALIBRATED_PARAMETERS))
-    fluidity = separation_distance = None
-    if params is not None:
-        fluidity = params.number("fluidity", None, positive=True, unit="1/(Pa s)")
-        separation_distance = params.number("separation_distance", None, positive=True, unit="m")
     calibration = None
     cal_node = root.section("calibration", {"data", "parameters", "num_samples", "max_iterations",
                                             "ess_target", "tol", "sigma_tol", "sigma_start", "seed",
@@ -277,15 +304,7 @@ def load_config(path: str | Path) -> Config:
     if radius > 1e-2:
         raise root.get("radius").error(f"{radius} m is not a powder particle radius.",
                                        fix="give the radius in metres, e.g. 32.1e-6 for 32.1 µm.")
-    if fluidity is None or separation_distance is None:
-        published = materials.published(name, state, radius)
-        missing = "parameters.fluidity" if fluidity is None else "parameters.separation_distance"
-        if published is None or formulation != "reference":
-            raise ConfigError("is missing.", path=path, field=missing,
-                              fix="give parameters: {separation_distance: M, fluidity: 1/(Pa s)}.")
-        fluidity = fluidity if fluidity is not None else float(published["fluidity"])
-        if separation_distance is None:
-            separation_distance = float(published["separation_distance"])
+    values = _parameter_values(root, formulation)
     t_end = root.number("t_end", 20.0, positive=True, unit="s")
     output_interval = root.number("output_interval", 1.0 / 6.0, positive=True, unit="s")
     if output_interval > t_end:
@@ -293,10 +312,52 @@ def load_config(path: str | Path) -> Config:
     engine = root.section("engine", {"timeout_s"})
     timeout_s = engine.number("timeout_s", 600.0, positive=True, unit="s") if engine else 600.0
     return Config(path=path, material=name, state=state, radius=radius, formulation=formulation,
-                  fluid_limit=fluid_limit, fluidity=fluidity, separation_distance=separation_distance,
+                  fluid_limit=fluid_limit, parameter_values=values,
                   t_end=t_end, output_interval=output_interval, system=system,
                   material_values=material_values, timeout_s=timeout_s, calibration=calibration,
                   raw=yaml.safe_load(path.read_text()))
+
+
+def _values(sec: Section) -> dict[str, float]:
+    out = {}
+    for key, unit in (("fluidity", "1/(Pa s)"), ("separation_distance", "m")):
+        value = sec.number(key, None, positive=True, unit=unit)
+        if value is not None:
+            out[key] = value
+    return out
+
+
+def _parameter_values(root: Section, formulation: str) -> dict[str, dict[str, float]]:
+    """parameters: {fluidity, separation_distance} for the config's formulation, and optional
+    per-formulation blocks parameters.reference / parameters.consistent."""
+    sec = root.section("parameters", set(CALIBRATED_PARAMETERS) | set(FORMULATIONS))
+    result: dict[str, dict[str, float]] = {f: {} for f in FORMULATIONS}
+    if sec is None:
+        return result
+    for f in FORMULATIONS:
+        block = sec.section(f, set(CALIBRATED_PARAMETERS))
+        if block is not None:
+            result[f].update(_values(block))
+    result[formulation].update(_values(sec))
+    return result
+
+
+def _boxes(node: Node) -> tuple[ParameterBox, ...]:
+    params = Section(node, set(CALIBRATED_PARAMETERS))
+    boxes = []
+    for name in params.node.value:
+        box = Section(params.get(name), {"param_min", "param_max", "log_scale"})
+        lo = box.number("param_min", None, positive=True)
+        hi = box.number("param_max", None, positive=True)
+        if lo is None or hi is None:
+            raise box.node.error("needs both param_min and param_max.")
+        if not hi > lo:
+            raise box.get("param_max").error(f"param_max ({hi}) must be larger than param_min ({lo}); the box "
+                                             "is inverted or empty.", fix="swap or widen the bounds.")
+        boxes.append(ParameterBox(name, lo, hi, box.boolean("log_scale", False)))
+    if not boxes:
+        raise params.node.error("names no parameter.", fix="calibrate separation_distance and/or fluidity.")
+    return tuple(boxes)
 
 
 def _calibration(sec: Section, config_path: Path) -> CalibrationSettings:
@@ -316,26 +377,23 @@ def _calibration(sec: Section, config_path: Path) -> CalibrationSettings:
     params_node = sec.get("parameters")
     if params_node is None:
         raise sec.node.error("needs 'parameters' with their boxes.",
-                             fix="write parameters: {fluidity: {param_min: .., param_max: ..}, ...}.")
-    params = Section(params_node, set(CALIBRATED_PARAMETERS))
-    boxes = []
-    for name in params.node.value:
-        box = Section(params.get(name), {"param_min", "param_max", "log_scale"})
-        lo = box.number("param_min", None, positive=True)
-        hi = box.number("param_max", None, positive=True)
-        if lo is None or hi is None:
-            raise box.node.error("needs both param_min and param_max.")
-        if not hi > lo:
-            raise box.get("param_max").error(f"param_max ({hi}) must be larger than param_min ({lo}); the box "
-                                             "is inverted or empty.", fix="swap or widen the bounds.")
-        boxes.append(ParameterBox(name, lo, hi, box.boolean("log_scale", False)))
-    if not boxes:
-        raise params.node.error("names no parameter.", fix="calibrate separation_distance and/or fluidity.")
+                             fix="write parameters: {consistent: {fluidity: {param_min: .., param_max: ..}, ...}}.")
+    if not isinstance(params_node.value, dict):
+        raise params_node.error("must be a mapping.")
+    keys = set(params_node.value)
+    boxes: dict[str, tuple[ParameterBox, ...]] = {}
+    if keys & set(FORMULATIONS):
+        per = Section(params_node, set(FORMULATIONS))
+        for f in FORMULATIONS:
+            if per.get(f) is not None:
+                boxes[f] = _boxes(per.get(f))
+    else:
+        boxes = {f: _boxes(params_node) for f in FORMULATIONS}
     ess = sec.number("ess_target", 0.3, positive=True)
     if ess >= 1.0:
         raise sec.get("ess_target").error("must lie in (0, 1).")
     return CalibrationSettings(
-        data=tuple(data), parameters=tuple(boxes),
+        data=tuple(data), boxes=boxes,
         num_samples=sec.integer("num_samples", 50, minimum=2),
         max_iterations=sec.integer("max_iterations", 10, minimum=1),
         ess_target=ess,

@@ -51,7 +51,7 @@ def test_reference_sanity_formula_in_regime_two(engine):
 
 @pytest.mark.parametrize("material,radius,fluidity,separation", [
     ("PA12", 32.1e-6, 2.7e-5, 6.5e-7),
-    ("PS", 30.0e-6, 3.0e-4, 3.0e-6),
+    ("PS", 30.0e-6, 5.0e-5, 1.0e-6),
     ("PEEK", 25.0e-6, 1.0e-5, 4.5e-7),
 ])
 def test_consistent_formulation_follows_analytic_law(engine, material, radius, fluidity, separation):
@@ -60,7 +60,7 @@ def test_consistent_formulation_follows_analytic_law(engine, material, radius, f
     params = make_pair_parameters(radius=radius, system=materials.system_defaults(), material=values,
                                   fluidity=fluidity, separation_distance=separation, formulation="consistent")
     t_vis, _ = analytic.viscous_transition(radius, fluidity, separation, values["surface_tension"])
-    t_end = 20.0 if material != "PS" else 2.0
+    t_end = 20.0 if material != "PS" else 10.0
     interval = t_end / 120
     curve = simulate_many([params], t_end=t_end, output_interval=interval, engine=engine)[0]
     expected = analytic.three_stage_neck_ratio(curve.time_s, radius, values["compliance"],
@@ -69,8 +69,13 @@ def test_consistent_formulation_follows_analytic_law(engine, material, radius, f
     expected = np.minimum(expected, plateau)
     t = curve.time_s
     assert t_vis < t_end  # the curve crosses all three stages
-    rel = np.abs(curve.neck_ratio[1:] - expected[1:]) / expected[1:]
-    assert np.max(rel) < 0.02, f"max relative deviation {np.max(rel):.4f} at t = {t[1 + np.argmax(rel)]:.3g} s"
+    # The pair first snaps into adhesive contact (a few tc, during which f_n/Fa < 1), so the engine
+    # follows the analytic law with a small time lag t_lag; in stage 2 (a ~ t^(1/7)) that is a relative
+    # error of about t_lag / (7 t), below 2 % once t > 60 tc.
+    settled = t >= 60 * params.collision_time
+    assert settled[1] or settled[2]
+    rel = np.abs(curve.neck_ratio[settled] - expected[settled]) / expected[settled]
+    assert np.max(rel) < 0.02, f"max relative deviation {np.max(rel):.4f} at t = {t[settled][np.argmax(rel)]:.3g} s"
     assert curve.neck_ratio[-1] == pytest.approx(plateau, rel=1e-3)
     assert 3 in curve.regime and 2 in curve.regime
 

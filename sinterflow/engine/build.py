@@ -253,7 +253,7 @@ def engine_dir(key: str, home: Path | None = None) -> Path:
 
 
 def build_engine(source: Path | None = None, *, jobs: int | None = None, force: bool = False,
-                 keep_tree: bool = False) -> dict:
+                 keep_tree: bool = True) -> dict:
     """Build (or find cached) the sintering LIGGGHTS binary; return its manifest."""
     home = sinterflow_home()
     home.mkdir(parents=True, exist_ok=True)
@@ -277,16 +277,28 @@ def build_engine(source: Path | None = None, *, jobs: int | None = None, force: 
     target.mkdir(parents=True, exist_ok=True)
     build_log = target / "build.log"
     build_log.write_text(f"sinterflow engine build {key}\nsource {resolved.path} sha256 {resolved.sha256}\n")
-    work = home / "build" / key
-    log(f"unpacking {resolved.path.name}")
-    tree = _unpack(resolved, work)
-    src = tree / "src"
-    patches.apply_patches(src)
+    # The patched, compiled tree is kept per (source, patches): a change of sinterflow's own C++
+    # then recompiles only what depends on it (about 20 s instead of minutes).
+    tree_key = hashlib.sha256((resolved.sha256 + patches.fingerprint()).encode()).hexdigest()[:16]
+    work = home / "build" / tree_key
+    marker = work / ".sinterflow-tree"
+    if marker.is_file() and not force:
+        tree = Path(marker.read_text().strip())
+        log(f"reusing the compiled LIGGGHTS tree {tree}")
+        src = tree / "src"
+    else:
+        log(f"unpacking {resolved.path.name}")
+        tree = _unpack(resolved, work)
+        src = tree / "src"
+        patches.apply_patches(src)
     for path in model_files():
         shutil.copy2(path, src / path.name)
+    _invalidate_model_objects(src)
     log(f"compiling LIGGGHTS with the sintering model ({jobs} jobs; log: {build_log})")
-    _run(["make", "stubs"], cwd=src, what="make stubs", log_file=build_log)
+    if not (src / "STUBS" / "libmpi_stubs.a").is_file():
+        _run(["make", "stubs"], cwd=src, what="make stubs", log_file=build_log)
     _run(["make", f"-j{jobs}", MAKE_TARGET], cwd=src, what=f"make {MAKE_TARGET}", log_file=build_log)
+    marker.write_text(str(tree) + "\n")
     built = src / f"lmp_{MAKE_TARGET}"
     if not built.is_file():
         raise BuildError(f"make finished but {built} is missing. Fix: read {build_log}.")
@@ -310,10 +322,29 @@ def build_engine(source: Path | None = None, *, jobs: int | None = None, force: 
     tmp.replace(manifest_path)
     _write_current(home, manifest)
     if not keep_tree:
-        shutil.rmtree(work, ignore_errors=True)
+        # keep the sources and objects for fast rebuilds, drop the big intermediate binary
+        built.unlink(missing_ok=True)
     log(f"built engine {key} in {manifest['build_seconds']} s: {binary}")
     manifest["cached"] = False
     return manifest
+
+
+def _invalidate_model_objects(src: Path) -> None:
+    """Delete the objects that include sinterflow's model headers, so that make recompiles them.
+
+    The make route's dependency files (.d) know existing headers but not a newly added model, so
+    objects are also removed when their .d names a model-style header or when no .d exists yet.
+    """
+    obj_dir = src / f"Obj_{MAKE_TARGET}"
+    if not obj_dir.is_dir():
+        return
+    names = [p.name for p in model_files()] + ["style_normal_model.h", "contact_models.h"]
+    for dep in obj_dir.glob("*.d"):
+        text = dep.read_text(errors="replace")
+        if any(name in text for name in names):
+            dep.with_suffix(".o").unlink(missing_ok=True)
+    for stem in ("lammps", "contact_models", "pair_gran_proxy"):
+        (obj_dir / f"{stem}.o").unlink(missing_ok=True)
 
 
 def _write_current(home: Path, manifest: dict) -> None:

@@ -100,8 +100,28 @@ def plastic_rate(c: LawConstants, overlap: float, normal_force: float) -> tuple[
     theta_dot = c.rate3_prefactor * 2.0 ** (-5.0 / 3.0) * cs * sn / (
         k1t**2 * (2.0 - cs) ** (5.0 / 3.0) * (1.0 + cs) ** (4.0 / 3.0))
     g = (2.0 * rs * (4.0 / ((1.0 + cs) ** 2 * (2.0 - cs))) ** (2.0 / 3.0) * sn * cs * theta_dot
-         - 4.0 * 2.0 ** (1.0 / 3.0) * sn**3 * theta_dot * (cs - 1.0) / ((1.0 + cs) ** (7.0 / 3.0) * (2.0 - cs) ** (5.0 / 3.0)))
+         - 4.0 * 2.0 ** (1.0 / 3.0) * sn**3 * theta_dot * (cs - 1.0)
+         / ((1.0 + cs) ** (7.0 / 3.0) * (2.0 - cs) ** (5.0 / 3.0)))
     return g * 2.0 * rs * normal_force / c.fhat, 3
+
+
+def consistent_rate(c: LawConstants, overlap: float, fn: float, overlap_rate: float, k2hat: float,
+                    dt: float) -> tuple[float, int]:
+    """Mean d delta_p/dt over one step of the consistent law (spec 3b), integrated exactly for the
+    linear relaxation of f_n.
+
+    With g = d(delta_an)/dt at t*, the law d delta_p/dt = g f_n / Fa relaxes f_n at the rate
+    lambda = g k2hat / Fa towards f_ss = Fa (d delta/dt) / g.  While the neck is small lambda dt >> 1
+    (t* ~ 1e-9 s at a0) and an Euler step would overshoot; the exact solution over the step is
+    Euler's step when lambda dt << 1 and follows the overlap when lambda dt >> 1.
+    """
+    speed, regime = plastic_rate(c, overlap, c.adhesive_force)   # g [m/s]
+    if speed <= 0.0:
+        return 0.0, regime
+    x = speed * k2hat * dt / c.adhesive_force
+    steady = c.adhesive_force * overlap_rate / speed
+    increment = overlap_rate * dt - (fn - steady) * math.expm1(-x) / k2hat
+    return increment / dt, regime
 
 
 def contact_force(c: LawConstants, overlap: float, normal_velocity: float, plastic_overlap: float,
@@ -115,7 +135,10 @@ def contact_force(c: LawConstants, overlap: float, normal_velocity: float, plast
         plastic_overlap = (1.0 + c.kc / k2hat) * overlap
         elastic = -c.kc * overlap
     fn = elastic - c.gamma_n * normal_velocity
-    rate, regime = plastic_rate(c, overlap, fn)
+    if c.consistent:
+        rate, regime = consistent_rate(c, overlap, fn, -normal_velocity, k2hat, dt)
+    else:
+        rate, regime = plastic_rate(c, overlap, fn)
     plastic_overlap = min(max(plastic_overlap + rate * dt, 0.0), c.fluid_limit)
     return fn - c.adhesive_force, fn, plastic_overlap, regime
 

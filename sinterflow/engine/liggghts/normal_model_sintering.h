@@ -15,6 +15,10 @@
    visco-elasto-plastic normal force with cohesion and constant adhesion)
    and section 3 (the rate of plastic overlap in three regimes, in the
    "reference" and in the "consistent" formulation).  SI units throughout.
+   The reference formulation advances delta_p by explicit Euler (spec 2,
+   step 8); the consistent one by the exact solution over the step of the
+   linear relaxation that its rate implies (see rateConsistent), which is
+   the Euler step when that relaxation is resolved by dt.
 
    Parameters (all fix property/global ... peratomtypepair N):
      sinterLoadingStiffness      k1 [N/m]
@@ -183,7 +187,7 @@ namespace ContactModels
 
       // step 8: sintering, explicit Euler once per step after the force
       int regime = 1;
-      const double rate = consistent ? rateConsistent(it, jt, delta, diam, fn, fa, regime)
+      const double rate = consistent ? rateConsistent(it, jt, delta, diam, fn, fa, sidata.vn, k2hat, regime)
                                      : rateReference(it, jt, delta, rstar, fn, regime);
       deltap += rate * update->dt;
       deltap = std::min(std::max(deltap, 0.0), deltaf);
@@ -267,8 +271,16 @@ namespace ContactModels
       return g * 2.0 * rstar * (fn / fhat);
     }
 
-    // spec 3b: the paper's analytic law made exact in the quasi-static limit
-    inline double rateConsistent(int it, int jt, double delta, double diam, double fn, double fa, int &regime) const
+    // spec 3b: the paper's analytic law made exact in the quasi-static limit.  With
+    // g = d(delta_an)/dt at the pseudo-time t* of the current overlap, the law
+    // d(delta_p)/dt = g fn/Fa relaxes fn at the rate lambda = g k2hat/Fa towards
+    // f_ss = Fa (d delta/dt)/g.  While the neck is small lambda dt >> 1 (t* ~ 1e-9 s at a0,
+    // dt ~ 1e-5 s) and an explicit Euler step overshoots by orders of magnitude, which makes the
+    // curve depend on dt.  The step therefore uses the exact solution of this linear relaxation
+    // over dt (overlap rate held constant): Euler's step when lambda dt << 1, and a plastic
+    // overlap that follows the overlap when lambda dt >> 1.  Returns the mean rate over the step.
+    inline double rateConsistent(int it, int jt, double delta, double diam, double fn, double fa,
+                                 double vn, double k2hat, int &regime) const
     {
       const double gam = surfaceTension[it][jt];
       const double c1 = fluidity[it][jt];
@@ -282,10 +294,16 @@ namespace ContactModels
       const double B = 8.0 * c1 * gam / diam;
       const double t1 = pow(r2, 3.5) / A;
       const double t2 = r2 / B;
-      double dan;                                      // d(delta_an)/dt at t* [m/s]
-      if (t1 <= t2) { regime = 2; dan = (2.0 / 7.0) * delta / t1; }
-      else          { regime = 3; dan = diam * B; }
-      return dan * (fn / fa);
+      double g;                                        // d(delta_an)/dt at t* [m/s]
+      if (t1 <= t2) { regime = 2; g = (2.0 / 7.0) * delta / t1; }
+      else          { regime = 3; g = diam * B; }
+      if (!(g > 0.0)) return 0.0;
+      const double dt = update->dt;
+      const double overlapRate = -vn;                  // d delta/dt
+      const double x = g * k2hat * dt / fa;
+      const double steady = fa * overlapRate / g;
+      const double increment = overlapRate * dt - (fn - steady) * expm1(-x) / k2hat;
+      return increment / dt;
     }
 
     double **k1, **unloadingRatio, **cohesionRatio, **plasticityDepth, **damping, **adhesion;

@@ -117,3 +117,25 @@ def simulate(config: Path, output: Path, radius, fluidity, separation_distance, 
     click.echo(f"{output}: final a/R = {summary['final_neck_ratio']:.4f}, t_vis = {fmt(summary['t_vis_s'])}, "
                f"a/R = 1 at {fmt(summary['t_neck_ratio_1_s'])}, {summary['engine_steps']} steps in "
                f"{summary['wall_time_s']:.2f} s")
+
+
+@main.command()
+@click.argument("config", type=click.Path(path_type=Path))
+@click.argument("table", type=click.Path(path_type=Path))
+@click.option("--output", "-o", type=click.Path(path_type=Path), required=True, help="Directory for the results.")
+@click.option("--formulation", type=click.Choice(["reference", "consistent"]), default=None)
+@click.option("--t-end", type=float, default=None, help="Simulated time [s].")
+@click.option("--engine", "engine_path", default=None, help="A LIGGGHTS binary instead of the cached build.")
+@user_errors
+def batch(config: Path, table: Path, output: Path, formulation, t_end, engine_path) -> None:
+    """Simulate every parameter set of TABLE (CSV: fluidity, separation_distance, radius) in few engine launches."""
+    from sinterflow.batch import read_parameter_table, run_table
+    from sinterflow.config import load_config
+    from sinterflow.engine.profile import find_engine
+
+    _check_positive("--t-end", t_end)
+    cfg = load_config(config)
+    rows = read_parameter_table(table)
+    summary = run_table(cfg, rows, output, formulation=formulation, t_end=t_end, engine=find_engine(engine_path))
+    click.echo(f"{output}: {len(rows)} parameter sets in {summary['engine_launches']} engine launch(es), "
+               f"{summary['wall_time_s']:.2f} s")

@@ -1,0 +1,33 @@
+# Polystyrene, R = 30 µm (Hejmady et al. series; a non-isothermal, laser-heated pair).
+# PS sinters within ~0.1 s, so the numerical stiffness is raised 100-fold (tc ~ 0.17 ms at R = 30 µm)
+# to keep the collision time far below the sintering time; the quasi-static law does not depend on it.
+description: PS virgin, R = 30 µm
+material: PS
+state: virgin
+radius: 30.0e-6                 # m
+formulation: consistent
+contact:
+  stiffness_per_radius: 1000.0   # N/m^2 (k1 = 1000 R)
+parameters:
+  consistent:
+    separation_distance: 1.1e-5  # m
+    fluidity: 7.6e-5            # 1/(Pa s)
+t_end: 1.1                       # s
+output_interval: 0.005           # s
+calibration:
+  data:
+    - file: ../../shared/data/neck_growth/raw/PS_virgin_R30.00um_Hejmady_Rseries.csv
+      radius: 30.0e-6
+  parameters:
+    consistent:
+      separation_distance: {param_min: 1.0e-8, param_max: 5.0e-5, log_scale: true}
+      fluidity: {param_min: 1.0e-6, param_max: 1.0e-1, log_scale: true}
+    reference:
+      separation_distance: {param_min: 1.0e-8, param_max: 9.0e-6, log_scale: true}
+      fluidity: {param_min: 1.0e-3, param_max: 1000.0, log_scale: true}
+  num_samples: 50
+  max_iterations: 10
+  ess_target: 0.3
+  tol: 0.01
+  sigma_start: 0.7
+  seed: 1

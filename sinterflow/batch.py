@@ -1,0 +1,85 @@
+"""A table of parameter sets through the engine in as few launches as possible (the batch API's file form)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import time
+from pathlib import Path
+
+from sinterflow.config import Config
+from sinterflow.engine.profile import Engine, find_engine
+from sinterflow.errors import ConfigError
+from sinterflow.simulate import simulate_many
+
+TABLE_COLUMNS = ("fluidity", "separation_distance", "radius")
+
+
+def read_parameter_table(path: Path) -> list[dict[str, float]]:
+    """Rows of a CSV whose columns are any of fluidity [1/(Pa s)], separation_distance [m], radius [m]."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError("the parameter table does not exist.", path=path, fix="give a CSV with a header line "
+                          "naming fluidity, separation_distance and/or radius.")
+    with open(path, newline="") as handle:
+        rows = [r for r in csv.reader(line for line in handle if not line.lstrip().startswith("#")) if r]
+    if not rows:
+        raise ConfigError("the parameter table is empty.", path=path, fix="add a header line and rows.")
+    header = [h.strip() for h in rows[0]]
+    unknown = [h for h in header if h not in TABLE_COLUMNS]
+    if unknown:
+        raise ConfigError(f"unknown column(s) {', '.join(unknown)}.", path=path, line=1, field=unknown[0],
+                          fix=f"use columns among {', '.join(TABLE_COLUMNS)} (SI units).")
+    table = []
+    for number, row in enumerate(rows[1:], start=2):
+        if len(row) != len(header):
+            raise ConfigError(f"has {len(row)} values, the header has {len(header)}.", path=path, line=number,
+                              fix="give one value per column.")
+        entry = {}
+        for name, text in zip(header, row):
+            try:
+                value = float(text)
+            except ValueError:
+                raise ConfigError(f"'{text.strip()}' is not a number.", path=path, line=number, field=name,
+                                  fix="write plain SI numbers, e.g. 2.7e-5.") from None
+            if not value > 0:
+                raise ConfigError(f"must be positive, got {value}.", path=path, line=number, field=name,
+                                  fix="give a value > 0 in SI units.")
+            entry[name] = value
+        table.append(entry)
+    if not table:
+        raise ConfigError("the parameter table has no rows.", path=path, fix="add rows after the header.")
+    return table
+
+
+def run_table(config: Config, table: list[dict[str, float]], output_dir: Path, *, formulation: str | None = None,
+              t_end: float | None = None, engine: Engine | None = None, timeout_s: float | None = None) -> dict:
+    """Simulate every row; write curves.csv (one block per set) and batch.json to output_dir."""
+    output_dir = Path(output_dir)
+    output_dir.mkdir(parents=True, exist_ok=True)
+    engine = engine or find_engine()
+    params = [config.pair(formulation=formulation, **row) for row in table]
+    started = time.perf_counter()
+    curves = simulate_many(params, t_end=t_end or config.t_end, output_interval=config.output_interval,
+                           run_dir=output_dir / "engine", engine=engine, timeout_s=timeout_s or config.timeout_s)
+    wall = time.perf_counter() - started
+    lines = ["# sinterflow batch: neck growth per parameter set",
+             "# units: set [-], time_s [s], a_over_R [1], regime [1], plastic_overlap_m [m], normal_force_N [N]",
+             "set,time_s,a_over_R,regime,plastic_overlap_m,normal_force_N"]
+    for k, curve in enumerate(curves):
+        for row in zip(curve.time_s, curve.neck_ratio, curve.regime, curve.plastic_overlap, curve.normal_force):
+            lines.append(f"{k},{row[0]:.10g},{row[1]:.10g},{int(row[2])},{row[3]:.10g},{row[4]:.10g}")
+    tmp = output_dir / "curves.csv.tmp"
+    tmp.write_text("\n".join(lines) + "\n")
+    tmp.replace(output_dir / "curves.csv")
+    launches = len({c.info["run_dir"] for c in curves})
+    summary = {
+        "units": "SI (m, s, kg, N, Pa)",
+        "sets": [{"set": k, **{n: getattr(c.params, n) for n in TABLE_COLUMNS}, "formulation": c.params.formulation,
+                  **c.characteristic_times()} for k, c in enumerate(curves)],
+        "engine_launches": launches,
+        "engine_hash": engine.hash,
+        "wall_time_s": wall,
+    }
+    (output_dir / "batch.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return summary

@@ -139,3 +139,43 @@ def batch(config: Path, table: Path, output: Path, formulation, t_end, engine_pa
     summary = run_table(cfg, rows, output, formulation=formulation, t_end=t_end, engine=find_engine(engine_path))
     click.echo(f"{output}: {len(rows)} parameter sets in {summary['engine_launches']} engine launch(es), "
                f"{summary['wall_time_s']:.2f} s")
+
+
+@main.command()
+@click.argument("config", type=click.Path(path_type=Path))
+@click.option("--output", "-o", type=click.Path(path_type=Path), required=True, help="Directory for the results.")
+@click.option("--formulation", type=click.Choice(["reference", "consistent"]), default=None,
+              help="Rate formulation (default: the config's, normally consistent).")
+@click.option("--jobs", "-j", type=int, default=None, help="Local processes (default: all cores).")
+@click.option("--executor", type=click.Choice(["local", "dask"]), default="local",
+              help="Where samples run: local processes or a Dask distributed cluster.")
+@click.option("--scheduler", default=None, help="Dask scheduler address, e.g. tcp://127.0.0.1:8786.")
+@click.option("--resume", is_flag=True, help="Continue an interrupted calibration in OUTPUT.")
+@click.option("--engine", "engine_path", default=None, help="A LIGGGHTS binary instead of the cached build.")
+@click.option("--quiet", is_flag=True, help="No progress display.")
+@user_errors
+def calibrate(config: Path, output: Path, formulation, jobs, executor, scheduler, resume, engine_path,
+              quiet) -> None:
+    """Calibrate δc and C1 against the measured curve(s) of CONFIG with the iterative Bayesian filter."""
+    from sinterflow.calibration.loop import Calibration, Progress
+    from sinterflow.config import load_config
+    from sinterflow.engine.profile import find_engine
+    from sinterflow.executors import default_jobs, make_executor
+
+    if jobs is not None and jobs < 1:
+        from sinterflow.errors import ConfigError
+
+        raise ConfigError(f"must be at least 1, got {jobs}.", field="--jobs", fix="give --jobs 1 or more.")
+    cfg = load_config(config)
+    found = find_engine(engine_path)
+    pool = make_executor(executor, jobs=jobs or default_jobs(), scheduler=scheduler)
+    try:
+        cal = Calibration(cfg, output, formulation=formulation, executor=pool, engine=found, resume=resume,
+                          progress=Progress(enabled=not quiet))
+        result = cal.run()
+    finally:
+        pool.close()
+    params = ", ".join(f"{n} = {v['mean']:.4g} ± {v['cv_percent']:.2g} %" for n, v in result["parameters"].items())
+    rmse = ", ".join(f"{k}: {v:.4f}" for k, v in result["rmse"].items())
+    click.echo(f"{output}: {params}; RMSE {rmse}; {result['iterations']} iterations, stopped by "
+               f"{result['stopped_by']['criterion']}")

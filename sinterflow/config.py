@@ -7,6 +7,7 @@ GrainLearning where its users know them (num_samples, param_min, param_max, ess_
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -28,12 +29,18 @@ MATERIAL_KEYS = {"surface_tension": "N/m", "compliance": "1/Pa"}
 
 # ----------------------------------------------------------------------------- YAML with line numbers
 
+# YAML 1.1 (PyYAML) reads an exponent without a dot, e.g. 3e-5, as text; YAML 1.2 reads it as a number.
+_YAML12_FLOAT = re.compile(r"^[-+]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)[eE][-+]?[0-9]+$")
+
 
 class Node:
     """A YAML value with the file and line it came from."""
 
     def __init__(self, value: Any, path: Path, line: int, name: str):
         self.value, self.path, self.line, self.name = value, path, line, name
+
+    def __repr__(self) -> str:
+        return repr(self.value)
 
     def error(self, message: str, fix: str | None = None) -> ConfigError:
         """A ConfigError pointing at this value."""
@@ -55,6 +62,8 @@ def _convert(node: yaml.Node, path: Path, name: str) -> Node:
     if isinstance(node, yaml.SequenceNode):
         return Node([_convert(v, path, f"{name}[{i}]") for i, v in enumerate(node.value)], path, line, name)
     value = yaml.safe_load(yaml.serialize(node))
+    if isinstance(value, str) and node.style is None and _YAML12_FLOAT.match(value):
+        value = float(value)
     return Node(value, path, line, name)
 
 
@@ -115,9 +124,9 @@ class Section:
         if child is None:
             return default
         if isinstance(child.value, bool) or not isinstance(child.value, int):
-            raise child.error(f"must be an integer, got {child.value!r}.")
+            raise child.error(f"must be an integer, got {child.value!r}.", fix="write a whole number, e.g. 50.")
         if minimum is not None and child.value < minimum:
-            raise child.error(f"must be at least {minimum}, got {child.value}.")
+            raise child.error(f"must be at least {minimum}, got {child.value}.", fix=f"give a value >= {minimum}.")
         return int(child.value)
 
     def choice(self, key: str, default: str, choices: tuple[str, ...]) -> str:
@@ -125,7 +134,8 @@ class Section:
         if child is None:
             return default
         if child.value not in choices:
-            raise child.error(f"must be one of {', '.join(choices)}, got {child.value!r}.")
+            raise child.error(f"must be one of {', '.join(choices)}, got {child.value!r}.",
+                              fix=f"use one of {', '.join(choices)}.")
         return str(child.value)
 
     def string(self, key: str, default: str | None = None) -> str | None:
@@ -133,7 +143,7 @@ class Section:
         if child is None:
             return default
         if not isinstance(child.value, (str, int, float)) or isinstance(child.value, bool):
-            raise child.error(f"must be text, got {child.value!r}.")
+            raise child.error(f"must be text, got {child.value!r}.", fix="write a plain text value.")
         return str(child.value)
 
     def boolean(self, key: str, default: bool) -> bool:
@@ -141,7 +151,7 @@ class Section:
         if child is None:
             return default
         if not isinstance(child.value, bool):
-            raise child.error(f"must be true or false, got {child.value!r}.")
+            raise child.error(f"must be true or false, got {child.value!r}.", fix="write true or false.")
         return child.value
 
     def section(self, key: str, allowed: set[str]) -> Section | None:
@@ -186,7 +196,7 @@ class CalibrationSettings:
     sigma_tol: float = 1e-4
     sigma_start: float = 0.7
     seed: int = 0
-    max_components: int = 5
+    max_components: int = 1
     covariance_type: str = "full"
     inside_box: bool = True
     skip_zero_time: bool = True
@@ -401,7 +411,7 @@ def _calibration(sec: Section, config_path: Path) -> CalibrationSettings:
         sigma_tol=sec.number("sigma_tol", 1e-4, positive=True),
         sigma_start=sec.number("sigma_start", 0.7, positive=True),
         seed=sec.integer("seed", 0, minimum=0),
-        max_components=sec.integer("max_components", 5, minimum=1),
+        max_components=sec.integer("max_components", 1, minimum=1),
         covariance_type=sec.choice("covariance_type", "full", ("full", "tied", "diag", "spherical")),
         inside_box=sec.boolean("inside_box", True),
         skip_zero_time=sec.boolean("skip_zero_time", True),

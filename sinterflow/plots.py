@@ -57,3 +57,87 @@ def plot_curve(curve, path: Path, *, times: dict | None = None, data=None) -> No
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
+
+
+def weighted_quantiles(values: np.ndarray, weights: np.ndarray, quantiles) -> np.ndarray:
+    """Quantiles along axis 0 of values (N, T) with sample weights (N,)."""
+    order = np.argsort(values, axis=0)
+    out = np.empty((len(quantiles), values.shape[1]))
+    for j in range(values.shape[1]):
+        v = values[order[:, j], j]
+        w = np.cumsum(weights[order[:, j]])
+        w = w / w[-1]
+        out[:, j] = np.interp(quantiles, w, v)
+    return out
+
+
+def plot_parameter_space(values, weights, names, lower, upper, log_scale, path: Path, *, title: str = "") -> None:
+    """Samples in the (δc, C1) plane coloured by posterior weight."""
+    fig, ax = plt.subplots(figsize=(6, 5), dpi=120)
+    x = values[:, 0]
+    y = values[:, 1] if values.shape[1] > 1 else np.zeros_like(x)
+    sc = ax.scatter(x, y, c=weights, cmap="viridis", s=30, edgecolors="k", linewidths=0.3)
+    best = int(np.argmax(weights))
+    ax.plot(x[best], y[best], "r*", ms=14, label="most probable")
+    fig.colorbar(sc, ax=ax, label="posterior weight [-]")
+    units = {"separation_distance": "δc [m]", "fluidity": "C1 [1/(Pa s)]"}
+    ax.set_xlabel(units.get(names[0], names[0]))
+    if len(names) > 1:
+        ax.set_ylabel(units.get(names[1], names[1]))
+        if log_scale[1]:
+            ax.set_yscale("log")
+        ax.set_ylim(lower[1], upper[1])
+    if log_scale[0]:
+        ax.set_xscale("log")
+    ax.set_xlim(lower[0], upper[0])
+    ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3, which="both")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def plot_ensemble(curves: list[list[dict]], weights: np.ndarray, observations, path: Path, *, title: str = "") -> None:
+    """Observed curve(s) against the ensemble: weighted median and 90 % credible band."""
+    datasets = observations.datasets
+    fig, axes = plt.subplots(1, len(datasets), figsize=(7 * len(datasets), 4.5), dpi=120, squeeze=False)
+    for j, (ax, data) in enumerate(zip(axes[0], datasets)):
+        t = np.asarray(curves[0][j]["time_s"])
+        ensemble = np.array([np.interp(t, c[j]["time_s"], c[j]["a_over_R"]) for c in curves])
+        for row in ensemble:
+            ax.plot(t, row, color="grey", lw=0.4, alpha=0.3)
+        q = weighted_quantiles(ensemble, weights, [0.05, 0.5, 0.95])
+        ax.fill_between(t, q[0], q[2], color="C0", alpha=0.35, label="90 % credible band")
+        ax.plot(t, q[1], color="C0", lw=2, label="weighted median")
+        ax.plot(data.time_s, data.neck_ratio, "o", color="C3", label=f"measured {data.label}")
+        ax.set_xlabel("time t [s]")
+        ax.set_ylabel("neck ratio a/R [-]")
+        ax.set_xlim(0, t[-1])
+        ax.set_ylim(0, 1.4)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, loc="lower right")
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def plot_prediction(curves, datasets, path: Path, *, rmse: dict, title: str = "") -> None:
+    """Posterior-mean DEM prediction against each measured curve."""
+    fig, ax = plt.subplots(figsize=(7, 4.5), dpi=120)
+    for j, (curve, data) in enumerate(zip(curves, datasets)):
+        colour = f"C{j}"
+        ax.plot(curve.time_s, curve.neck_ratio, "-", color=colour, lw=2,
+                label=f"DEM, R = {data.radius * 1e6:.4g} µm (RMSE {rmse[data.label]:.3f})")
+        ax.plot(data.time_s, data.neck_ratio, "o", color=colour, mfc="none", label=f"measured {data.label}")
+    ax.set_xlabel("time t [s]")
+    ax.set_ylabel("neck ratio a/R [-]")
+    ax.set_ylim(0, 1.4)
+    ax.set_xlim(0, max(c.time_s[-1] for c in curves))
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="lower right")
+    ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)

@@ -45,3 +45,21 @@ def clean_env(monkeypatch, tmp_path):
     monkeypatch.delenv("SINTERFLOW_LIGGGHTS", raising=False)
     monkeypatch.setenv("SINTERFLOW_HOME", str(tmp_path / "home"))
     return os.environ
+
+
+@pytest.fixture
+def run_cli():
+    """Run the installed `sinterflow` console script (a real subprocess); returns CompletedProcess."""
+    import shutil
+    import subprocess
+    import sys
+
+    script = Path(sys.executable).parent / "sinterflow"
+    command = str(script) if script.is_file() else shutil.which("sinterflow")
+    assert command, "the sinterflow console script is not installed (pip install -e .)"
+
+    def run(*args, timeout: float = 120, env: dict | None = None, cwd: Path | None = None):
+        return subprocess.run([command, *map(str, args)], capture_output=True, text=True, timeout=timeout,
+                              env=env, cwd=cwd or PROJECT_DIR)
+
+    return run

@@ -24,32 +24,43 @@ def read_local_dump(path: Path, num_pairs: int, num_outputs: int) -> dict[str, n
     steps: list[int] = []
     with open(path) as handle:
         lines = iter(handle)
-        for line in lines:
-            if not line.startswith("ITEM: TIMESTEP"):
-                continue
-            step = int(next(lines))
-            next(lines)
-            count = int(next(lines))
-            while not next(lines).startswith("ITEM: ENTRIES"):
-                pass
-            k = len(steps)
-            steps.append(step)
-            if k >= num_outputs:
-                break
-            for _ in range(count):
-                row = next(lines).split()
-                id1, id2 = int(float(row[0])), int(float(row[1]))
-                pair = (min(id1, id2) - 1) // 2
-                if pair >= num_pairs or max(id1, id2) != 2 * pair + 2:
-                    continue
-                values = [float(v) for v in row[2:6]]
-                out["plastic_overlap"][pair, k] = values[0]
-                out["regime"][pair, k] = values[1]
-                out["normal_force"][pair, k] = values[2]
-                out["overlap"][pair, k] = values[3]
-                out["in_contact"][pair, k] = True
+        try:
+            _parse_blocks(lines, steps, out, num_pairs, num_outputs)
+        except (StopIteration, ValueError, IndexError) as exc:
+            raise EngineError(f"The dump {path.name} is truncated or malformed in output block {len(steps)} "
+                              f"({type(exc).__name__}: {exc or 'end of file'}).", run_dir=path.parent,
+                              fix="read the engine log in that directory; the run may have been cut short.") from None
     if len(steps) < num_outputs:
         raise EngineError(f"The dump {path.name} holds {len(steps)} outputs, {num_outputs} were expected: the run "
                           "ended early.", run_dir=path.parent, fix="read the engine log in that directory.")
     out["step"] = np.asarray(steps[:num_outputs])
     return out
+
+
+def _parse_blocks(lines, steps: list[int], out: dict[str, np.ndarray], num_pairs: int,
+                  num_outputs: int) -> None:
+    """Fill out[...] and steps from the dump's blocks (raises StopIteration on a truncated block)."""
+    for line in lines:
+        if not line.startswith("ITEM: TIMESTEP"):
+            continue
+        step = int(next(lines))
+        next(lines)
+        count = int(next(lines))
+        while not next(lines).startswith("ITEM: ENTRIES"):
+            pass
+        k = len(steps)
+        steps.append(step)
+        if k >= num_outputs:
+            break
+        for _ in range(count):
+            row = next(lines).split()
+            id1, id2 = int(float(row[0])), int(float(row[1]))
+            pair = (min(id1, id2) - 1) // 2
+            if pair >= num_pairs or max(id1, id2) != 2 * pair + 2:
+                continue
+            values = [float(v) for v in row[2:6]]
+            out["plastic_overlap"][pair, k] = values[0]
+            out["regime"][pair, k] = values[1]
+            out["normal_force"][pair, k] = values[2]
+            out["overlap"][pair, k] = values[3]
+            out["in_contact"][pair, k] = True

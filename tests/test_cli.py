@@ -1,0 +1,258 @@
+"""End-to-end command line: `sinterflow simulate`, `batch` and `engine info` on the built engine."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+from pathlib import Path
+
+import pytest
+
+from sinterflow.paths import CONFIGS_DIR
+
+pytestmark = pytest.mark.engine
+
+VIRGIN = CONFIGS_DIR / "pa12_virgin.yaml"
+COLUMNS = ["time_s", "a_over_R", "regime", "plastic_overlap_m", "normal_force_N", "sintering_stress_Pa"]
+UNITS = {"time_s": "s", "a_over_R": "1", "regime": "1", "plastic_overlap_m": "m", "normal_force_N": "N",
+         "sintering_stress_Pa": "Pa"}
+SUMMARY_KEYS = {"t_vis_s", "t_neck_ratio_1_s", "final_neck_ratio", "parameters", "engine_hash", "engine_steps",
+                "wall_time_s"}
+
+
+def read_curve(path: Path) -> tuple[list[str], list[str], list[dict[str, str]]]:
+    """(comment lines, header columns, rows as text) of a curve.csv."""
+    lines = path.read_text().splitlines()
+    comments = [ln for ln in lines if ln.startswith("#")]
+    body = [ln for ln in lines if not ln.startswith("#")]
+    rows = list(csv.DictReader(body))
+    return comments, body[0].split(","), rows
+
+
+def test_batch_api_is_bitwise_the_single_runs(engine):
+    """The batch API: pairs sharing one launch give exactly (float equality) the curves of lone runs."""
+    import numpy as np
+
+    from sinterflow.config import load_config
+    from sinterflow.simulate import simulate_many
+
+    cfg = load_config(VIRGIN)
+    params = [cfg.pair(fluidity=f, separation_distance=d) for f, d in ((2.7e-5, 6.5e-7), (1e-5, 3e-7), (8e-5, 1.5e-6))]
+    together = simulate_many(params, t_end=3.0, output_interval=cfg.output_interval, engine=engine)
+    assert len({c.info["run_dir"] for c in together}) == 1
+    assert {c.info["pairs_in_launch"] for c in together} == {3}
+    for p, curve in zip(params, together):
+        alone = simulate_many([p], t_end=3.0, output_interval=cfg.output_interval, engine=engine)[0]
+        assert alone.info["pairs_in_launch"] == 1
+        assert np.array_equal(curve.time_s, alone.time_s)
+        assert np.array_equal(curve.neck_ratio, alone.neck_ratio)
+        assert np.array_equal(curve.plastic_overlap, alone.plastic_overlap)
+        assert np.array_equal(curve.regime, alone.regime)
+    assert not np.array_equal(together[0].neck_ratio, together[1].neck_ratio)
+
+
+def simulate(run_cli, out: Path, *args, config: Path = VIRGIN, env: dict | None = None) -> dict:
+    result = run_cli("simulate", config, "--output", out, *args, env=env)
+    assert result.returncode == 0, result.stderr
+    assert "Traceback" not in result.stderr
+    return json.loads((out / "summary.json").read_text())
+
+
+@pytest.fixture(scope="module")
+def virgin_run(tmp_path_factory, engine):
+    """One `sinterflow simulate configs/pa12_virgin.yaml` for the checks below."""
+    import subprocess
+    import sys
+
+    out = tmp_path_factory.mktemp("virgin") / "out"
+    script = Path(sys.executable).parent / "sinterflow"
+    result = subprocess.run([str(script), "simulate", str(VIRGIN), "--output", str(out)], capture_output=True,
+                            text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    return out, result, json.loads((out / "summary.json").read_text())
+
+
+def test_simulate_leaves_all_files(virgin_run):
+    out, result, _ = virgin_run
+    for name in ("curve.csv", "summary.json", "curve.png", "in.pairs", "log.liggghts"):
+        assert (out / name).is_file(), name
+        assert (out / name).stat().st_size > 0, name
+    assert "pair_style      gran model sintering" in (out / "in.pairs").read_text()
+    assert "LIGGGHTS (Version LIGGGHTS-PUBLIC 3.8.0" in (out / "log.liggghts").read_text()
+    assert "final a/R = 1.269" in result.stdout
+
+
+def test_curve_csv_columns_units_and_rows(virgin_run):
+    out, _, summary = virgin_run
+    comments, header, rows = read_curve(out / "curve.csv")
+    assert header[:len(COLUMNS)] == COLUMNS
+    units = next(ln for ln in comments if ln.startswith("# units:"))
+    for name, unit in UNITS.items():
+        assert f"{name} [{unit}]" in units
+    expected_rows = round(summary["t_end_s"] / summary["output_interval_s"]) + 1
+    assert expected_rows == 121
+    assert len(rows) == expected_rows
+    times = [float(r["time_s"]) for r in rows]
+    for k, t in enumerate(times):
+        assert t == pytest.approx(k / 6, rel=1e-9, abs=1e-12)  # csv keeps 10 significant digits
+    ratio = [float(r["a_over_R"]) for r in rows]
+    assert all(b >= a - 1e-9 for a, b in zip(ratio, ratio[1:])), "a/R must not decrease"
+    plateau = math.sqrt(summary["derived"]["fluid_limit_overlap_m"] / summary["parameters"]["radius"])
+    assert plateau == pytest.approx(1.269, abs=1e-3)
+    assert ratio[-1] == pytest.approx(plateau, rel=1e-4)
+    assert summary["final_neck_ratio"] == pytest.approx(ratio[-1], rel=1e-9)
+    assert {int(r["regime"]) for r in rows} == {1, 2, 3}
+    regimes = [int(r["regime"]) for r in rows]
+    assert regimes == sorted(regimes), "the regime never goes back"
+
+
+def test_summary_keys_and_consistency(virgin_run):
+    out, _, summary = virgin_run
+    assert SUMMARY_KEYS <= set(summary)
+    _, _, rows = read_curve(out / "curve.csv")
+    times = [float(r["time_s"]) for r in rows]
+    assert times[0] < summary["t_vis_s"] < times[-1]
+    assert times[0] < summary["t_neck_ratio_1_s"] < times[-1]
+    # a/R = 1 is crossed between the two outputs around t_neck_ratio_1_s
+    k = next(i for i, r in enumerate(rows) if float(r["a_over_R"]) >= 1.0)
+    assert times[k - 1] <= summary["t_neck_ratio_1_s"] <= times[k]
+    first_viscous = next(float(r["time_s"]) for r in rows if int(r["regime"]) == 3)
+    assert summary["t_vis_s"] == pytest.approx(first_viscous, abs=1e-9)
+    params = summary["parameters"]
+    assert params["radius"] == 32.1e-6
+    assert params["fluidity"] == 2.7e-5
+    assert params["separation_distance"] == 6.5e-7
+    assert params["formulation"] == "consistent"
+    steps = summary["t_end_s"] / summary["timestep_s"]
+    assert summary["engine_steps"] == round(steps)
+    assert abs(summary["engine_steps"] - steps) < 1e-3
+    assert f"run           {summary['engine_steps']}".split() == \
+        next(ln for ln in (out / "in.pairs").read_text().splitlines() if ln.startswith("run")).split()
+    assert summary["wall_time_s"] > 0
+    from sinterflow.engine.profile import find_engine
+
+    assert summary["engine_hash"] == find_engine().hash
+    assert summary["config"]["file"] == str(VIRGIN)
+
+
+def test_curve_png(virgin_run):
+    out, _, _ = virgin_run
+    data = (out / "curve.png").read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n"
+    assert len(data) > 10_000
+
+
+def test_radius_override_slows_growth(run_cli, tmp_path, virgin_run):
+    _, _, base = virgin_run
+    summary = simulate(run_cli, tmp_path / "r40", "--radius", "40e-6")
+    assert summary["parameters"]["radius"] == 40e-6
+    assert summary["t_neck_ratio_1_s"] > base["t_neck_ratio_1_s"] * 1.1
+    assert summary["t_vis_s"] >= base["t_vis_s"]
+    # the plateau a/R depends on the ratio delta_f / R only
+    assert summary["final_neck_ratio"] == pytest.approx(base["final_neck_ratio"], rel=1e-4)
+
+
+def test_fluidity_and_separation_overrides_are_recorded(run_cli, tmp_path, virgin_run):
+    _, _, base = virgin_run
+    summary = simulate(run_cli, tmp_path / "fs", "--fluidity", "5.4e-5", "--separation-distance", "1.3e-6",
+                       "--t-end", "5")
+    assert summary["parameters"]["fluidity"] == 5.4e-5
+    assert summary["parameters"]["separation_distance"] == 1.3e-6
+    assert summary["parameters"]["radius"] == 32.1e-6
+    # a more fluid polymer with a larger separation distance sinters faster
+    assert summary["t_neck_ratio_1_s"] < base["t_neck_ratio_1_s"]
+
+
+def test_formulation_override(run_cli, tmp_path):
+    summary = simulate(run_cli, tmp_path / "ref", "--formulation", "reference", "--t-end", "2")
+    assert summary["parameters"]["formulation"] == "reference"
+    # the paper's Table 4 values for virgin PA12 (reference formulation), as the config says
+    assert summary["parameters"]["fluidity"] == pytest.approx(2.42)
+    assert summary["parameters"]["separation_distance"] == pytest.approx(2.8e-7)
+    _, _, rows = read_curve(tmp_path / "ref" / "curve.csv")
+    assert (tmp_path / "ref" / "curve.csv").read_text().count("formulation: reference") == 1
+    assert len(rows) == 13
+
+
+def test_t_end_override(run_cli, tmp_path):
+    summary = simulate(run_cli, tmp_path / "t2", "--t-end", "2")
+    _, _, rows = read_curve(tmp_path / "t2" / "curve.csv")
+    assert len(rows) == 13
+    assert [float(r["time_s"]) for r in rows] == pytest.approx([k / 6 for k in range(13)], rel=1e-9, abs=1e-12)
+    assert summary["t_end_s"] == 2.0
+    assert summary["final_neck_ratio"] < 1.0
+    assert summary["t_neck_ratio_1_s"] is None
+
+
+def test_engine_option_and_variable_are_used_by_simulate(run_cli, tmp_path, engine):
+    summary = simulate(run_cli, tmp_path / "opt", "--t-end", "1", "--engine", engine.path)
+    assert summary["engine"]["origin"] == "--engine"
+    assert summary["engine"]["path"] == engine.path
+    env = {**os.environ, "SINTERFLOW_LIGGGHTS": engine.path}
+    summary_env = simulate(run_cli, tmp_path / "env", "--t-end", "1", env=env)
+    assert summary_env["engine"]["origin"] == "SINTERFLOW_LIGGGHTS"
+    # the same binary gives the same curve as the cached engine
+    cached = simulate(run_cli, tmp_path / "cache", "--t-end", "1")
+    assert cached["engine"]["origin"] == "cache"
+    assert (tmp_path / "env" / "curve.csv").read_text() == (tmp_path / "cache" / "curve.csv").read_text()
+
+
+def test_engine_info_json(run_cli, engine):
+    result = run_cli("engine", "info", "--json", env={k: v for k, v in os.environ.items()
+                                                      if k != "SINTERFLOW_LIGGGHTS"})
+    assert result.returncode == 0, result.stderr
+    info = json.loads(result.stdout)
+    assert {"path", "hash", "liggghts_version", "models"} <= set(info)
+    assert info["path"] == engine.path and Path(info["path"]).is_file()
+    assert info["hash"] == engine.hash and len(info["hash"]) == 16
+    assert info["liggghts_version"] == "3.8.0"
+    assert "sintering" in info["models"]
+    assert info["origin"] == "cache"
+    plain = run_cli("engine", "info")
+    assert f"path: {engine.path}" in plain.stdout
+
+
+def test_engine_info_with_variable_and_option(run_cli, engine):
+    env = {**os.environ, "SINTERFLOW_LIGGGHTS": engine.path}
+    by_env = json.loads(run_cli("engine", "info", "--json", env=env).stdout)
+    assert by_env["origin"] == "SINTERFLOW_LIGGGHTS"
+    assert by_env["path"] == engine.path
+    assert by_env["liggghts_version"] == engine.liggghts_version == "3.8.0"
+    assert "sintering" in by_env["models"]
+    by_option = json.loads(run_cli("engine", "info", "--json", "--engine", engine.path).stdout)
+    assert by_option["origin"] == "--engine"
+    assert by_option["liggghts_version"] == "3.8.0"
+    assert "sintering" in by_option["models"]
+    assert by_option["hash"] == by_env["hash"]
+    # --engine wins over the variable
+    both = json.loads(run_cli("engine", "info", "--json", "--engine", engine.path, env=env).stdout)
+    assert both["origin"] == "--engine"
+
+
+def test_batch_matches_single_runs(run_cli, tmp_path):
+    table = tmp_path / "table.csv"
+    sets = [("2.7e-5", "6.5e-7"), ("1.0e-5", "3.0e-7"), ("8.0e-5", "1.5e-6")]
+    table.write_text("fluidity,separation_distance\n" + "".join(f"{f},{d}\n" for f, d in sets))
+    result = run_cli("batch", VIRGIN, table, "--output", tmp_path / "batch", "--t-end", "5")
+    assert result.returncode == 0, result.stderr
+    assert "3 parameter sets in 1 engine launch" in result.stdout
+    batch = json.loads((tmp_path / "batch" / "batch.json").read_text())
+    assert batch["engine_launches"] == 1
+    assert [s["fluidity"] for s in batch["sets"]] == [float(f) for f, _ in sets]
+    lines = (tmp_path / "batch" / "curves.csv").read_text().splitlines()
+    rows = list(csv.DictReader(ln for ln in lines if not ln.startswith("#")))
+    assert {r["set"] for r in rows} == {"0", "1", "2"}
+    for k, (fluidity, separation) in enumerate(sets):
+        out = tmp_path / f"single{k}"
+        simulate(run_cli, out, "--fluidity", fluidity, "--separation-distance", separation, "--t-end", "5")
+        _, _, single = read_curve(out / "curve.csv")
+        mine = [r for r in rows if r["set"] == str(k)]
+        assert len(mine) == len(single) == 31
+        assert [r["time_s"] for r in mine] == [r["time_s"] for r in single]
+        assert [r["a_over_R"] for r in mine] == [r["a_over_R"] for r in single]
+        assert [r["regime"] for r in mine] == [r["regime"] for r in single]
+    # the sets differ, so the comparison above is not trivially true
+    finals = {r["a_over_R"] for r in rows if float(r["time_s"]) == 5.0}
+    assert len(finals) == 3

@@ -179,3 +179,7 @@ def calibrate(config: Path, output: Path, formulation, jobs, executor, scheduler
     rmse = ", ".join(f"{k}: {v:.4f}" for k, v in result["rmse"].items())
     click.echo(f"{output}: {params}; RMSE {rmse}; {result['iterations']} iterations, stopped by "
                f"{result['stopped_by']['criterion']}")
+
+
+if __name__ == "__main__":
+    main()

@@ -447,20 +447,20 @@ def read_curve(path: Path, *, radius: float | None = None, node: Node | None = N
             header_seen = True
             if cells[:2] == ["time_s", "a_over_R"]:
                 continue
-            raise fail(f"line {number} should be the column header 'time_s,a_over_R'.",
+            raise fail("should be the column header 'time_s,a_over_R'.",
                        "add the header line; times in s, neck ratio a/R dimensionless.", number)
         try:
             t, y = float(cells[0]), float(cells[1])
         except (ValueError, IndexError):
-            raise fail(f"line {number} is not two numbers: {text!r}.",
+            raise fail(f"is not two numbers: {text!r}.",
                        "each row is 'time_s,a_over_R' with plain numbers.", number) from None
         if not (math.isfinite(t) and math.isfinite(y)):
-            raise fail(f"line {number} holds a non-finite value.", "remove or correct it.", number)
+            raise fail("holds a non-finite value.", "remove or correct it.", number)
         if y < 0:
-            raise fail(f"line {number}: a/R = {y} is negative.", "a neck ratio is >= 0; correct the value.",
+            raise fail(f"a/R = {y} is negative.", "a neck ratio is >= 0; correct the value.",
                        number)
         if times and t <= times[-1]:
-            raise fail(f"line {number}: time {t} s does not increase (previous {times[-1]} s); times must be "
+            raise fail(f"time {t} s does not increase (previous {times[-1]} s); times must be "
                        "strictly increasing.", "sort the rows by time and remove duplicates.", number)
         times.append(t)
         ratios.append(y)

@@ -214,9 +214,10 @@ def test_engine_info_json(run_cli, engine):
     assert f"path: {engine.path}" in plain.stdout
 
 
-def test_engine_info_with_variable_and_option(run_cli, engine):
+def test_engine_info_with_variable_and_option(run_cli, engine, tmp_path):
     env = {**os.environ, "SINTERFLOW_LIGGGHTS": engine.path}
-    by_env = json.loads(run_cli("engine", "info", "--json", env=env).stdout)
+    by_env = json.loads(run_cli("engine", "info", "--json", env=env, cwd=tmp_path).stdout)
+    assert list(tmp_path.iterdir()) == [], "probing the engine must not leave files (log.liggghts) in the cwd"
     assert by_env["origin"] == "SINTERFLOW_LIGGGHTS"
     assert by_env["path"] == engine.path
     assert by_env["liggghts_version"] == engine.liggghts_version == "3.8.0"
@@ -256,3 +257,11 @@ def test_batch_matches_single_runs(run_cli, tmp_path):
     # the sets differ, so the comparison above is not trivially true
     finals = {r["a_over_R"] for r in rows if float(r["time_s"]) == 5.0}
     assert len(finals) == 3
+
+
+@pytest.mark.xfail(strict=True, reason="bug: a --t-end that is not a multiple of output_interval is silently "
+                                       "rounded by time_grid while summary.json reports the requested t_end")
+def test_t_end_not_a_multiple_of_the_output_interval(run_cli, tmp_path):
+    summary = simulate(run_cli, tmp_path / "t109", "--t-end", "1.09")
+    _, _, rows = read_curve(tmp_path / "t109" / "curve.csv")
+    assert summary["t_end_s"] == pytest.approx(float(rows[-1]["time_s"]), rel=1e-9)

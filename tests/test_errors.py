@@ -424,3 +424,14 @@ def test_real_engine_rejects_a_rendered_deck_with_an_invalid_property(engine, tm
     assert "exited with code 1" in text
     assert "ERROR: sinterFluidity requires values between" in text
     assert str(tmp_path) in text
+
+
+def test_batch_engine_crash_names_its_run_directory(run_cli, fake_engine, tmp_path):
+    fake = fake_engine('echo "ERROR: batch went wrong"\nexit 7')
+    table = write(tmp_path, "fluidity,separation_distance\n2.7e-5,6.5e-7\n1e-5,3e-7\n", "table.csv")
+    out = tmp_path / "batch_out"
+    env = {**os.environ, "SINTERFLOW_LIGGGHTS": str(fake)}
+    result = run_cli("batch", config_for_fake(tmp_path), table, "--output", out, env=env)
+    assert_clear_error(result, "exited with code 7", "ERROR: batch went wrong",
+                       f"The run directory is kept: {out / 'engine'}", one_line=False)
+    assert (out / "engine" / "in.pairs").read_text().count("create_atoms") == 4

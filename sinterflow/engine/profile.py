@@ -7,6 +7,7 @@ import os
 import re
 import shutil
 import subprocess
+import tempfile
 from dataclasses import asdict, dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -40,7 +41,9 @@ def _probe_binary(path: str, mtime: float) -> tuple[str, str, tuple[str, ...]]:
     """Version, content hash and sintering-model presence of a user-supplied binary."""
     digest = build.sha256_file(Path(path))[:16]
     try:
-        out = subprocess.run([path, "-h"], capture_output=True, text=True, timeout=30).stdout
+        # in a scratch directory: LIGGGHTS writes log.liggghts into its working directory even for -h
+        with tempfile.TemporaryDirectory(prefix="sinterflow-probe-") as scratch:
+            out = subprocess.run([path, "-h"], capture_output=True, text=True, timeout=30, cwd=scratch).stdout
     except (OSError, subprocess.TimeoutExpired) as exc:
         raise EngineError(f"The engine {path} could not be started ({exc}).",
                           fix="point SINTERFLOW_LIGGGHTS or --engine at a working LIGGGHTS binary, or "

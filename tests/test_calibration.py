@@ -1,0 +1,222 @@
+"""The calibration loop on the real engine: recovery of a known truth, the paper's PA12 curve, resume, Dask."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from sinterflow.calibration.loop import Calibration, Progress
+from sinterflow.config import load_config
+from sinterflow.errors import ConfigError
+from sinterflow.executors import LocalExecutor
+from sinterflow.paths import CONFIGS_DIR
+from sinterflow.simulate import simulate_many
+
+from .conftest import EXP91D
+
+pytestmark = pytest.mark.engine
+
+
+def small_config(tmp_path: Path, *, data_file: Path = EXP91D, radius: float = 32.1e-6, num_samples: int = 12,
+                 max_iterations: int = 3, t_end: float = 16.0, **calibration) -> Path:
+    """A reduced PA12 calibration config written to tmp_path."""
+    raw = yaml.safe_load((CONFIGS_DIR / "pa12_virgin.yaml").read_text())
+    raw["t_end"] = t_end
+    raw["calibration"]["data"] = [{"file": str(data_file), "radius": radius}]
+    raw["calibration"].update({"num_samples": num_samples, "max_iterations": max_iterations, **calibration})
+    path = tmp_path / "config.yaml"
+    path.write_text(yaml.safe_dump(raw, sort_keys=False))
+    return path
+
+
+def quiet() -> Progress:
+    return Progress(enabled=False)
+
+
+@pytest.mark.slow
+def test_recovers_known_truth(tmp_path, engine):
+    """Engine data at a known (δc, C1) with 1 % noise: posterior mean within 5 %, truth within 2 std."""
+    truth = {"separation_distance": 1.5e-6, "fluidity": 1.0e-5}
+    cfg = load_config(CONFIGS_DIR / "pa12_virgin.yaml")
+    curve = simulate_many([cfg.pair(**truth)], t_end=12.0, output_interval=1 / 6, engine=engine)[0]
+    rng = np.random.default_rng(7)
+    keep = (curve.time_s > 0) & (np.arange(len(curve.time_s)) % 2 == 0)
+    t = curve.time_s[keep]
+    y = curve.neck_ratio[keep] * (1 + 0.01 * rng.standard_normal(keep.sum()))
+    data = tmp_path / "synthetic.csv"
+    data.write_text("# particle_radius_R_m: 3.21e-5\ntime_s,a_over_R\n"
+                    + "".join(f"{float(a)!r},{float(b)!r}\n" for a, b in zip(t, y)))
+    path = small_config(tmp_path, data_file=data, num_samples=40, max_iterations=8, t_end=12.0)
+    result = Calibration(load_config(path), tmp_path / "out", executor=LocalExecutor(2), engine=engine,
+                         progress=quiet()).run()
+    for name, value in truth.items():
+        estimate = result["parameters"][name]
+        assert abs(estimate["mean"] - value) / value < 0.05, (name, estimate)
+        assert abs(estimate["mean"] - value) <= 2 * estimate["std"], (name, estimate)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("formulation,limit", [("consistent", 0.035), ("reference", 0.05)])
+def test_pa12_virgin_exp91d(tmp_path, engine, formulation, limit):
+    """The shipped PA12 virgin config reaches the issue's RMSE in both formulations."""
+    cfg = load_config(CONFIGS_DIR / "pa12_virgin.yaml")
+    result = Calibration(cfg, tmp_path / formulation, formulation=formulation, executor=LocalExecutor(2),
+                         engine=engine, progress=quiet()).run()
+    (rmse,) = result["rmse"].values()
+    assert rmse <= limit
+    assert result["formulation"] == formulation
+    out = tmp_path / formulation
+    for name in ("calibration.json", "prediction.csv", "prediction.png", "run.json", "config.yaml"):
+        assert (out / name).is_file(), name
+    iters = sorted(out.glob("iter_*"))
+    assert len(iters) == result["iterations"]
+    for directory in iters:
+        for name in ("samples.csv", "weights.csv", "simulated.csv", "posterior.json", "mixture.json",
+                     "parameters.png", "ensemble.png"):
+            assert (directory / name).is_file(), (directory, name)
+        assert len(list((directory / "simulations").glob("sample_*.json"))) == 50
+    for value in result["parameters"].values():
+        assert set(value) >= {"mean", "std", "cv_percent", "most_probable"}
+    assert result["stopped_by"]["criterion"] in ("tol", "sigma_tol", "max_iterations")
+    header = (out / "prediction.csv").read_text().splitlines()
+    assert header[2] == "time_s,a_over_R" and "[s]" in header[1]
+
+
+def _run_cli(config: Path, out: Path, *extra: str, **kwargs) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "sinterflow.cli", "calibrate", str(config), "--output", str(out),
+                             "--jobs", "1", "--quiet", *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True, **kwargs)
+
+
+def _results(out: Path) -> dict:
+    data = json.loads((out / "calibration.json").read_text())
+    return {"parameters": data["parameters"], "history": data["history"], "rmse": data["rmse"],
+            "stopped_by": data["stopped_by"]}
+
+
+@pytest.mark.slow
+def test_resume_after_kill_equals_uninterrupted(tmp_path, engine):
+    """kill -9 in the middle of an iteration, then --resume: same posterior, no completed sample re-run."""
+    config = small_config(tmp_path, num_samples=12, max_iterations=3, t_end=16.0)
+    reference = tmp_path / "uninterrupted"
+    proc = _run_cli(config, reference)
+    assert proc.wait(timeout=300) == 0, proc.stderr.read()
+
+    out = tmp_path / "interrupted"
+    proc = _run_cli(config, out)
+    sims = out / "iter_001" / "simulations"
+    deadline = time.monotonic() + 300
+    while time.monotonic() < deadline and len(list(sims.glob("sample_*.json"))) < 2:
+        time.sleep(0.02)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    done = sorted(sims.glob("sample_*.json"))
+    assert 2 <= len(done) < 12, "the kill must land inside iteration 1"
+    assert not (out / "iter_001" / "posterior.json").exists()
+    stamps = {p.name: p.stat().st_mtime_ns for p in done}
+    # a half-written file left by the kill must not count as complete
+    (sims / ".sample_0011.json.999.tmp").write_text('{"sample": 11, "curv')
+
+    again = _run_cli(config, out)
+    assert again.wait(timeout=30) != 0
+    assert "--resume" in again.stderr.read()
+
+    resumed = _run_cli(config, out, "--resume")
+    assert resumed.wait(timeout=300) == 0, resumed.stderr.read()
+    assert _results(out) == _results(reference)
+    for name, stamp in stamps.items():
+        assert (sims / name).stat().st_mtime_ns == stamp, f"{name} was run again"
+
+
+def test_second_writer_is_refused(tmp_path, engine):
+    """Two calibrations writing the same directory: the second refuses with a clear message."""
+    import fcntl
+
+    config = small_config(tmp_path)
+    out = tmp_path / "out"
+    out.mkdir()
+    with open(out / ".lock", "a+") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        handle.write("pid 12345\n")
+        handle.flush()
+        proc = _run_cli(config, out)
+        assert proc.wait(timeout=60) != 0
+        err = proc.stderr.read()
+    assert "another calibration" in err and "pid 12345" in err and "Traceback" not in err
+    assert not (out / "iter_000").exists()
+
+
+def test_resume_refuses_a_changed_config(tmp_path, engine):
+    config = small_config(tmp_path, num_samples=4, max_iterations=1, t_end=4.0)
+    out = tmp_path / "out"
+    Calibration(load_config(config), out, engine=engine, progress=quiet()).run()
+    raw = yaml.safe_load(config.read_text())
+    raw["calibration"]["seed"] = 99
+    config.write_text(yaml.safe_dump(raw))
+    with pytest.raises(ConfigError, match="different config_sha256"):
+        Calibration(load_config(config), out, engine=engine, resume=True, progress=quiet()).run()
+
+
+def test_reference_formulation_override_uses_its_box(tmp_path, engine):
+    """--formulation reference calibrates in the reference box (paper's C1 range)."""
+    config = small_config(tmp_path, num_samples=6, max_iterations=1, t_end=4.0)
+    out = tmp_path / "ref"
+    result = Calibration(load_config(config), out, formulation="reference", engine=engine, progress=quiet()).run()
+    assert result["formulation"] == "reference"
+    text = (out / "iter_000" / "samples.csv").read_text().splitlines()
+    values = np.array([[float(x) for x in ln.split(",")] for ln in text[4:]])
+    assert values[:, 2].min() >= 1e-3 and values[:, 2].max() <= 10.0
+
+
+@pytest.fixture
+def dask_cluster(tmp_path):
+    """A real Dask scheduler and two workers on 127.0.0.1."""
+    import distributed  # noqa: F401  (the 'dask' extra, installed by .ci/run: pip install -e .[dev])
+    scheduler_file = tmp_path / "scheduler.json"
+    env = {**os.environ, "DASK_DISTRIBUTED__WORKER__DAEMON": "False"}
+    procs = [subprocess.Popen([shutil.which("dask") or "dask", "scheduler", "--host", "127.0.0.1", "--port", "0",
+                               "--no-dashboard", "--scheduler-file", str(scheduler_file)],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)]
+    deadline = time.monotonic() + 60
+    while not scheduler_file.is_file() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    address = json.loads(scheduler_file.read_text())["address"]
+    for k in range(2):
+        procs.append(subprocess.Popen([shutil.which("dask") or "dask", "worker", address, "--nthreads", "1",
+                                       "--nworkers", "1", "--no-dashboard", "--host", "127.0.0.1",
+                                       "--name", f"w{k}"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                      env=env))
+    from dask.distributed import Client
+
+    with Client(address, timeout=30) as client:
+        client.wait_for_workers(2, timeout=60)
+    yield address
+    for proc in procs:
+        proc.terminate()
+    for proc in procs:
+        try:
+            proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+
+
+@pytest.mark.slow
+def test_dask_executor_gives_local_result(tmp_path, engine, dask_cluster):
+    config = small_config(tmp_path, num_samples=10, max_iterations=2, t_end=16.0)
+    local = tmp_path / "local"
+    proc = _run_cli(config, local)
+    assert proc.wait(timeout=300) == 0, proc.stderr.read()
+    remote = tmp_path / "dask"
+    proc = _run_cli(config, remote, "--executor", "dask", "--scheduler", dask_cluster)
+    assert proc.wait(timeout=300) == 0, proc.stderr.read()
+    assert _results(remote) == _results(local)

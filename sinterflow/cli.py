@@ -153,9 +153,13 @@ def batch(config: Path, table: Path, output: Path, formulation, t_end, engine_pa
 @click.option("--resume", is_flag=True, help="Continue an interrupted calibration in OUTPUT.")
 @click.option("--engine", "engine_path", default=None, help="A LIGGGHTS binary instead of the cached build.")
 @click.option("--quiet", is_flag=True, help="No progress display.")
+@click.option("--num-samples", type=int, default=None, help="Override calibration.num_samples.")
+@click.option("--max-iterations", type=int, default=None, help="Override calibration.max_iterations.")
+@click.option("--restart-if-changed", is_flag=True,
+              help="With --resume: start afresh instead of refusing when the config or engine changed.")
 @user_errors
 def calibrate(config: Path, output: Path, formulation, jobs, executor, scheduler, resume, engine_path,
-              quiet) -> None:
+              quiet, num_samples, max_iterations, restart_if_changed) -> None:
     """Calibrate δc and C1 against the measured curve(s) of CONFIG with the iterative Bayesian filter."""
     from sinterflow.calibration.loop import Calibration, Progress
     from sinterflow.config import load_config
@@ -171,7 +175,8 @@ def calibrate(config: Path, output: Path, formulation, jobs, executor, scheduler
     pool = make_executor(executor, jobs=jobs or default_jobs(), scheduler=scheduler)
     try:
         cal = Calibration(cfg, output, formulation=formulation, executor=pool, engine=found, resume=resume,
-                          progress=Progress(enabled=not quiet))
+                          progress=Progress(enabled=not quiet), num_samples=num_samples,
+                          max_iterations=max_iterations, restart_if_changed=restart_if_changed)
         result = cal.run()
     finally:
         pool.close()

@@ -90,7 +90,7 @@ class Section:
 
     def __init__(self, node: Node, allowed: set[str]):
         if not isinstance(node.value, dict):
-            raise node.error("must be a mapping of keys to values.")
+            raise node.error("must be a mapping of keys to values.", fix="write key: value pairs under it.")
         self.node = node
         for key, child in node.value.items():
             if key not in allowed:
@@ -290,9 +290,10 @@ def load_config(path: str | Path) -> Config:
         for key, unit in MATERIAL_KEYS.items():
             material_values[key] = contact.number(key, material_values[key], positive=True, unit=unit)
         if system["unloading_ratio"] <= 1.0:
-            raise contact.get("unloading_ratio").error("must be larger than 1 (k2max > k1).")
+            raise contact.get("unloading_ratio").error("must be larger than 1 (k2max > k1).",
+                                                       fix="use 10 (spec section 4).")
         if not 0.0 < system["restitution"] < 1.0:
-            raise contact.get("restitution").error("must lie strictly between 0 and 1.")
+            raise contact.get("restitution").error("must lie strictly between 0 and 1.", fix="use 0.1 (paper Table 1).")
         if system["timestep_fraction"] > 0.1:
             raise contact.get("timestep_fraction").error("must be at most 0.1 (dt <= tc/10) to resolve "
                                                          "collisions.", fix="use 0.02 (tc/50).")
@@ -318,7 +319,8 @@ def load_config(path: str | Path) -> Config:
     t_end = root.number("t_end", 20.0, positive=True, unit="s")
     output_interval = root.number("output_interval", 1.0 / 6.0, positive=True, unit="s")
     if output_interval > t_end:
-        raise root.get("output_interval").error(f"({output_interval} s) is longer than t_end ({t_end} s).")
+        raise root.get("output_interval").error(f"({output_interval} s) is longer than t_end ({t_end} s).",
+                                                    fix="shorten output_interval or lengthen t_end.")
     engine = root.section("engine", {"timeout_s"})
     timeout_s = engine.number("timeout_s", 600.0, positive=True, unit="s") if engine else 600.0
     return Config(path=path, material=name, state=state, radius=radius, formulation=formulation,
@@ -360,7 +362,8 @@ def _boxes(node: Node) -> tuple[ParameterBox, ...]:
         lo = box.number("param_min", None, positive=True)
         hi = box.number("param_max", None, positive=True)
         if lo is None or hi is None:
-            raise box.node.error("needs both param_min and param_max.")
+            raise box.node.error("needs both param_min and param_max.",
+                                 fix="give {param_min: LOW, param_max: HIGH} in SI units.")
         if not hi > lo:
             raise box.get("param_max").error(f"param_max ({hi}) must be larger than param_min ({lo}); the box "
                                              "is inverted or empty.", fix="swap or widen the bounds.")
@@ -389,7 +392,7 @@ def _calibration(sec: Section, config_path: Path) -> CalibrationSettings:
         raise sec.node.error("needs 'parameters' with their boxes.",
                              fix="write parameters: {consistent: {fluidity: {param_min: .., param_max: ..}, ...}}.")
     if not isinstance(params_node.value, dict):
-        raise params_node.error("must be a mapping.")
+        raise params_node.error("must be a mapping.", fix="map each parameter to {param_min, param_max}.")
     keys = set(params_node.value)
     boxes: dict[str, tuple[ParameterBox, ...]] = {}
     if keys & set(FORMULATIONS):
@@ -401,7 +404,7 @@ def _calibration(sec: Section, config_path: Path) -> CalibrationSettings:
         boxes = {f: _boxes(params_node) for f in FORMULATIONS}
     ess = sec.number("ess_target", 0.3, positive=True)
     if ess >= 1.0:
-        raise sec.get("ess_target").error("must lie in (0, 1).")
+        raise sec.get("ess_target").error("must lie in (0, 1).", fix="use 0.3 (GrainLearning's usual value).")
     return CalibrationSettings(
         data=tuple(data), boxes=boxes,
         num_samples=sec.integer("num_samples", 50, minimum=2),

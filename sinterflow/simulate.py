@@ -181,7 +181,11 @@ def simulate_many(param_sets: list[PairParameters], *, t_end: float, output_inte
                                                        liggghts_version=engine.liggghts_version))
         result = run_deck(engine, group_dir, DECK_NAME, timeout_s=timeout_s)
         data = read_local_dump(group_dir / DUMP_NAME, len(pairs), outputs + 1)
-        times = data["step"] * dt
+        # output k is step k * per_output, i.e. time k * output_interval (exact multiples of the interval)
+        if not np.array_equal(data["step"], np.arange(outputs + 1) * per_output):
+            raise EngineError("The engine's dump steps are not the expected output steps.", run_dir=group_dir,
+                              fix="read the deck and the dump in that directory.")
+        times = np.arange(outputs + 1) * output_interval
         for local, index in enumerate(members):
             p = pairs[local]
             values = {name: data[name][local] for name in ("plastic_overlap", "regime", "normal_force", "overlap")}
@@ -250,7 +254,8 @@ def simulate_to_dir(params: PairParameters, output_dir: str | Path, *, t_end: fl
         "derived": {"mass_kg": params.mass, "collision_time_s": params.collision_time,
                     "fluid_limit_overlap_m": curve.fluid_limit_overlap,
                     "compliance_definition": "C0 = 1/(2E) (paper Table 2)"},
-        "t_end_s": t_end,
+        "t_end_s": float(curve.time_s[-1]),
+        "t_end_requested_s": t_end,
         "output_interval_s": output_interval,
         "timestep_s": curve.dt,
         "engine_steps": curve.steps,

@@ -206,8 +206,6 @@ def test_patch_text_twice_is_an_error(tmp_path):
         patches.apply_patches(src)
 
 
-@pytest.mark.xfail(strict=True, raises=FileNotFoundError,
-                   reason="bug: patches.apply_patches reads a missing patched file without a BuildError")
 def test_missing_patched_file_is_a_build_error(tmp_path):
     src = fake_tree(tmp_path / "tree") / "src"
     (src / "finish.cpp").unlink()

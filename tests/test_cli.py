@@ -259,8 +259,6 @@ def test_batch_matches_single_runs(run_cli, tmp_path):
     assert len(finals) == 3
 
 
-@pytest.mark.xfail(strict=True, reason="bug: a --t-end that is not a multiple of output_interval is silently "
-                                       "rounded by time_grid while summary.json reports the requested t_end")
 def test_t_end_not_a_multiple_of_the_output_interval(run_cli, tmp_path):
     summary = simulate(run_cli, tmp_path / "t109", "--t-end", "1.09")
     _, _, rows = read_curve(tmp_path / "t109" / "curve.csv")

@@ -17,7 +17,7 @@ import os
 import shutil
 import sys
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -119,12 +119,20 @@ class Calibration:
 
     def __init__(self, config: Config, output_dir: str | Path, *, formulation: str | None = None,
                  executor=None, engine: Engine | None = None, resume: bool = False, chunk_size: int = 10,
-                 progress: Progress | None = None):
+                 progress: Progress | None = None, num_samples: int | None = None,
+                 max_iterations: int | None = None, restart_if_changed: bool = False):
         if config.calibration is None:
             raise ConfigError("has no 'calibration' section.", path=config.path, field="calibration",
                               fix="add calibration: {data: [...], parameters: {...}} (see configs/pa12_virgin.yaml).")
         self.config = config
-        self.settings = config.calibration
+        overrides = {k: v for k, v in (("num_samples", num_samples), ("max_iterations", max_iterations))
+                     if v is not None}
+        for key, value in overrides.items():
+            if value < (2 if key == "num_samples" else 1):
+                raise ConfigError(f"must be at least {2 if key == 'num_samples' else 1}, got {value}.",
+                                  field=f"--{key.replace('_', '-')}", fix="give a larger value.")
+        self.settings = replace(config.calibration, **overrides)
+        self.restart_if_changed = restart_if_changed
         self.formulation = formulation or config.formulation
         if self.formulation not in self.settings.boxes:
             raise ConfigError(f"gives no parameter boxes for the {self.formulation} formulation.", path=config.path,
@@ -152,7 +160,8 @@ class Calibration:
     def _fingerprint(self) -> dict:
         text = Path(self.config.path).read_bytes() if self.config.path else b""
         return {"schema": SCHEMA, "config_sha256": hashlib.sha256(text).hexdigest(),
-                "formulation": self.formulation, "parameters": self.names, "engine_hash": self.engine.hash,
+                "num_samples": self.settings.num_samples, "formulation": self.formulation,
+                "parameters": self.names, "engine_hash": self.engine.hash,
                 "data_sha256": [hashlib.sha256(Path(d.path).read_bytes()).hexdigest() for d in self.settings.data]}
 
     def _prepare(self) -> None:
@@ -179,11 +188,18 @@ class Calibration:
                                   fix="add --resume to continue it, or choose another --output.")
             previous = json.loads(run_file.read_text())
             changed = [k for k in fingerprint if previous.get(k) != fingerprint[k]]
-            if changed:
+            if changed and self.restart_if_changed:
+                self.progress.update(f"{self.output_dir}: {', '.join(changed)} changed; starting afresh", final=True)
+                for path in self.output_dir.iterdir():
+                    if path.name == ".lock":
+                        continue
+                    shutil.rmtree(path) if path.is_dir() else path.unlink()
+                run_file = self.output_dir / "run.json"
+            elif changed:
                 raise ConfigError(f"was started with a different {', '.join(changed)}; resuming would mix results.",
                                   path=self.output_dir, field="--resume",
                                   fix="resume with the same config, formulation and engine, or use a new --output.")
-        else:
+        if not run_file.is_file():
             if self.config.path:
                 shutil.copyfile(self.config.path, self.output_dir / "config.yaml")
             write_json(run_file, {**fingerprint, "config_file": str(self.config.path),

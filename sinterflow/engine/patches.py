@@ -58,6 +58,9 @@ def apply_patches(src_dir: Path) -> None:
     """Apply every patch to an unpacked LIGGGHTS src/ directory."""
     for patch in PATCHES:
         target = src_dir / patch.path
+        if not target.is_file():
+            raise BuildError(f"{target} is missing, so the patch for it ({patch.why}) cannot be applied. Fix: pass "
+                             "Debian's liggghts 3.8.0 orig tarball (or its unpacked tree) with --source.")
         text = target.read_text(encoding="latin-1")
         count = text.count(patch.old)
         if count != 1:

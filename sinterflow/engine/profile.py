@@ -64,6 +64,11 @@ def find_engine(explicit: str | os.PathLike | None = None) -> Engine:
             raise EngineError(f"The engine given by {origin} ({chosen}) is not an executable file.",
                               fix=f"correct {origin}, or unset it and run `sinterflow engine build`.")
         version, digest, models = _probe_binary(str(Path(path).resolve()), Path(path).stat().st_mtime)
+        if "sintering" not in models:
+            raise EngineError(f"The engine given by {origin} ({chosen}) has no 'sintering' contact model "
+                              "(its -h output does not list it).",
+                              fix=f"unset {origin} to use the engine built by `sinterflow engine build`, or point "
+                                  "it at a binary built by it.")
         return Engine(str(Path(path).resolve()), digest, version, models, origin)
     home = sinterflow_home()
     current = home / "current.json"

@@ -177,7 +177,7 @@ def integrate_pair(p: PairParameters, *, t_end: float, output_interval: float,
             rel_velocity += 2.0 * half * force / mass
             step += 1
         overlap = max(2.0 * p.radius - distance, 0.0)
-        out["time_s"][k] = step * dt
+        out["time_s"][k] = k * output_interval
         out["neck_ratio"][k] = math.sqrt(overlap / p.radius)
         out["plastic_overlap"][k] = plastic
         out["normal_force"][k] = fn

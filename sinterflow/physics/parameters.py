@@ -91,5 +91,6 @@ def time_grid(params: PairParameters, t_end: float, output_interval: float) -> t
     """(dt, steps per output, number of outputs): dt <= fraction*tc and outputs land on exact steps."""
     per_output = max(1, math.ceil(output_interval / (params.timestep_fraction * params.collision_time)))
     dt = output_interval / per_output
-    outputs = max(1, round(t_end / output_interval))
+    # whole output intervals covering t_end (t_end itself when it is a multiple of the interval)
+    outputs = max(1, math.ceil(t_end / output_interval - 1e-9))
     return dt, per_output, outputs

@@ -35,3 +35,53 @@ bench: install engine
 
 clean:
 	rm -rf $(OUT) .pytest_cache
+
+# ---------------------------------------------------------------------------------------------------------------
+# make paper: the paper's results end to end, as small file targets (make -j2 paper runs two at a time).
+# Re-running with nothing changed does nothing; a changed config re-runs what depends on it; an interrupted
+# campaign resumes (calibrations continue with --resume).  A reduced campaign for tests:
+#   make paper PAPER=/tmp/p PAPER_CAL=pa12_virgin PAPER_SIM=pa12_aged2 CAL_OPTS="--num-samples 8 --max-iterations 2"
+PAPER ?= results/paper
+NECK_DATA ?= ../shared/data/neck_growth
+PAPER_CAL ?= pa12_virgin pa12_aged1 ps_r30 ps_r60
+PAPER_SIM ?= pa12_aged2 peek_450pf pek_hp3
+PAPER_FORMULATIONS ?= consistent reference
+PAPER_PREDICT ?= $(filter-out %exp91D.csv,$(wildcard $(NECK_DATA)/raw/PA12_virgin_*.csv))
+CAL_JOBS ?= 1
+CAL_OPTS ?=
+TIMED = $(PYTHON) -m sinterflow.timing $(PAPER)/timings.csv $@ --
+
+CAL_TARGETS := $(foreach c,$(PAPER_CAL),$(foreach f,$(PAPER_FORMULATIONS),$(PAPER)/cal/$(c)-$(f)/calibration.json))
+SIM_TARGETS := $(foreach c,$(PAPER_SIM),$(PAPER)/sim/$(c)/summary.json)
+# the paper's own Table 4/5 parameters in this engine, beside each calibration
+SIMPAPER_TARGETS := $(foreach c,$(PAPER_CAL),$(PAPER)/sim/$(c)-paper/summary.json)
+FRENKEL_TARGETS := $(foreach c,$(PAPER_CAL),$(PAPER)/frenkel/$(c).json)
+PREDICT_TARGETS := $(if $(filter pa12_virgin,$(PAPER_CAL)),$(foreach f,$(PAPER_FORMULATIONS),$(PAPER)/predict/pa12_virgin-$(f)/prediction.json))
+
+.PHONY: paper paper-clean
+paper: $(PAPER)/report.md
+	@echo "[paper] report: $(PAPER)/report.md"
+
+define CAL_RULE
+$(PAPER)/cal/$(1)-$(2)/calibration.json: configs/$(1).yaml data/materials.yaml
+	$$(TIMED) sinterflow calibrate $$< --output $$(@D) --formulation $(2) --jobs $(CAL_JOBS) --quiet --resume --restart-if-changed $(CAL_OPTS)
+endef
+$(foreach c,$(PAPER_CAL),$(foreach f,$(PAPER_FORMULATIONS),$(eval $(call CAL_RULE,$(c),$(f)))))
+
+$(PAPER)/sim/%/summary.json: configs/%.yaml data/materials.yaml
+	$(TIMED) sinterflow simulate $< --output $(@D)
+
+$(PAPER)/sim/%-paper/summary.json: configs/%.yaml data/materials.yaml
+	$(TIMED) sinterflow simulate $< --output $(@D) --formulation reference
+
+$(PAPER)/frenkel/%.json: configs/%.yaml
+	$(TIMED) sinterflow fit-frenkel --config $< --method both --output $@
+
+$(PAPER)/predict/pa12_virgin-%/prediction.json: $(PAPER)/cal/pa12_virgin-%/calibration.json
+	$(TIMED) sinterflow predict $(<D) $(PAPER_PREDICT) --output $(@D)
+
+$(PAPER)/report.md: $(CAL_TARGETS) $(SIM_TARGETS) $(SIMPAPER_TARGETS) $(FRENKEL_TARGETS) $(PREDICT_TARGETS)
+	$(TIMED) sinterflow report $(PAPER)
+
+paper-clean:
+	rm -rf $(PAPER)

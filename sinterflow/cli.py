@@ -186,5 +186,81 @@ def calibrate(config: Path, output: Path, formulation, jobs, executor, scheduler
                f"{result['stopped_by']['criterion']}")
 
 
+@main.command("fit-frenkel")
+@click.argument("data", type=click.Path(path_type=Path), required=False)
+@click.option("--radius", type=float, default=None, help="Particle radius R [m] (default: the data file header).")
+@click.option("--material", default="PA12", show_default=True, help="Material of data/materials.yaml (for γ).")
+@click.option("--surface-tension", type=float, default=None, help="γ [N/m] instead of the material's.")
+@click.option("--config", "config_path", type=click.Path(path_type=Path), default=None,
+              help="Fit every measured curve of a config instead of DATA.")
+@click.option("--method", type=click.Choice(["least_squares", "max_overlap", "both"]), default="least_squares",
+              show_default=True, help="Fit method; 'both' (with --config) records both.")
+@click.option("--output", "-o", type=click.Path(path_type=Path), default=None, help="Write the fits as JSON.")
+@user_errors
+def fit_frenkel(data, radius, material, surface_tension, config_path, method, output) -> None:
+    """Fit the viscosity η of the original and the modified Frenkel models to a measured curve (spec §6)."""
+    from sinterflow import materials
+    from sinterflow.baselines import fit_frenkel as fit_one
+    from sinterflow.baselines import fit_frenkel_for_config
+    from sinterflow.config import read_curve
+    from sinterflow.errors import ConfigError
+
+    if config_path is not None:
+        result = fit_frenkel_for_config(config_path, method=method)
+        fits = result["curves"]
+        paper = result["paper_viscosity_Pa_s"]
+    else:
+        if data is None:
+            raise ConfigError("needs a DATA file or --config.", field="DATA", fix="give a measured curve CSV.")
+        _check_positive("--radius", radius)
+        _check_positive("--surface-tension", surface_tension)
+        if method == "both":
+            raise ConfigError("'both' needs --config.", field="--method", fix="use least_squares or max_overlap.")
+        gamma = surface_tension or materials.material(material)["surface_tension"]
+        fits = [fit_one(read_curve(data, radius=radius), gamma, method=method)]
+        paper = materials.frenkel_viscosity(material)
+        result = {"material": material, "paper_viscosity_Pa_s": paper, "curves": fits}
+    for item in fits:
+        click.echo(f"{item['label']} (R = {item['radius_m'] * 1e6:.4g} µm, {item['method']}):")
+        for name, fit in item["fits"].items():
+            click.echo(f"  {name:18s} η = {fit['viscosity']:10.4g} Pa s   RMSE {fit['rmse']:.4f}")
+    if paper is not None:
+        click.echo(f"  paper              η = {paper:10.4g} Pa s")
+    if output is not None:
+        Path(output).parent.mkdir(parents=True, exist_ok=True)
+        Path(output).write_text(json.dumps(result, indent=2) + "\n")
+
+
+@main.command()
+@click.argument("calibration_dir", type=click.Path(path_type=Path))
+@click.argument("data", nargs=-1, required=True, type=click.Path(path_type=Path))
+@click.option("--output", "-o", type=click.Path(path_type=Path), required=True)
+@click.option("--engine", "engine_path", default=None, help="A LIGGGHTS binary instead of the cached build.")
+@user_errors
+def predict(calibration_dir: Path, data, output: Path, engine_path) -> None:
+    """Predict measured curves DATA from their radius alone at CALIBRATION_DIR's posterior mean."""
+    from sinterflow.baselines import predict_from_calibration
+    from sinterflow.engine.profile import find_engine
+    from sinterflow.errors import ConfigError
+
+    if not (Path(calibration_dir) / "calibration.json").is_file():
+        raise ConfigError("holds no calibration.json.", path=calibration_dir,
+                          fix="run `sinterflow calibrate` into it first.")
+    summary = predict_from_calibration(calibration_dir, list(data), output, engine=find_engine(engine_path))
+    for row in summary["curves"]:
+        click.echo(f"{row['label']}: R = {row['radius_m'] * 1e6:.4g} µm, RMSE {row['rmse']:.4f}")
+
+
+@main.command()
+@click.argument("paper_dir", type=click.Path(path_type=Path))
+@user_errors
+def report(paper_dir: Path) -> None:
+    """Tables, figures and report.md of a `make paper` campaign directory."""
+    from sinterflow.report import build_report
+
+    path = build_report(paper_dir)
+    click.echo(str(path))
+
+
 if __name__ == "__main__":
     main()

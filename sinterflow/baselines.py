@@ -1,0 +1,83 @@
+"""Analytic baselines beside the DEM: Frenkel viscosity fits and predictions from a calibration."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from sinterflow import materials
+from sinterflow.config import DataSet, load_config, read_curve
+from sinterflow.physics import analytic
+
+
+def fit_frenkel(data: DataSet, surface_tension: float, *, method: str = "least_squares") -> dict:
+    """η [Pa s] of the original and the modified Frenkel model fitted to one measured curve (spec §6)."""
+    t, y = np.asarray(data.time_s), np.asarray(data.neck_ratio)
+    fits = {"original": analytic.fit_frenkel_viscosity(t, y, data.radius, surface_tension, model="original",
+                                                       method=method),
+            "modified": analytic.fit_frenkel_viscosity(t, y, data.radius, surface_tension, model="modified",
+                                                       method=method)}
+    # the spec's printed Pokluda rate is the corrected one slowed by 2/3 (see physics.analytic): same curve,
+    # viscosity 2/3 of the corrected fit
+    fits["modified_printed"] = {**fits["modified"], "viscosity": fits["modified"]["viscosity"] * 2.0 / 3.0,
+                                "model": "modified (rate as printed in the spec)"}
+    return {"data": str(data.path), "label": data.label, "radius_m": data.radius,
+            "surface_tension_N_per_m": surface_tension, "method": method,
+            "units": {"viscosity": "Pa s", "rmse": "1 (a/R)"}, "fits": fits}
+
+
+def fit_frenkel_for_config(config_path: Path, *, method: str = "least_squares") -> dict:
+    """Frenkel fits for every measured curve of a config, with the paper's value beside them.
+
+    method "both" gives {"least_squares": ..., "max_overlap": ...} per curve.
+    """
+    cfg = load_config(config_path)
+    if cfg.calibration is None:
+        return {"config": str(config_path), "material": cfg.material, "state": cfg.state, "curves": [],
+                "paper_viscosity_Pa_s": materials.frenkel_viscosity(cfg.material, cfg.state)}
+    gamma = cfg.material_values["surface_tension"]
+    return {"config": str(config_path), "material": cfg.material, "state": cfg.state,
+            "paper_viscosity_Pa_s": materials.frenkel_viscosity(cfg.material, cfg.state),
+            "curves": [fit_frenkel(d, gamma, method=method) if method != "both" else
+                       {**fit_frenkel(d, gamma), "by_method": {m: fit_frenkel(d, gamma, method=m)["fits"]
+                                                               for m in ("least_squares", "max_overlap")}}
+                       for d in cfg.calibration.data]}
+
+
+def predict_from_calibration(calibration_dir: Path, data_files: list[Path], output_dir: Path, *,
+                             engine=None) -> dict:
+    """Simulate other measured curves from their radius alone at a calibration's posterior mean."""
+    from sinterflow.plots import plot_prediction
+    from sinterflow.simulate import simulate_many
+
+    calibration_dir, output_dir = Path(calibration_dir), Path(output_dir)
+    result = json.loads((calibration_dir / "calibration.json").read_text())
+    cfg = load_config(result["config_file"])
+    mean = {name: value["mean"] for name, value in result["parameters"].items()}
+    datasets = [read_curve(Path(f)) for f in data_files]
+    params = [cfg.pair(radius=d.radius, formulation=result["formulation"], **mean) for d in datasets]
+    t_end = max(cfg.t_end, max(d.time_s[-1] for d in datasets))
+    output_dir.mkdir(parents=True, exist_ok=True)
+    curves = simulate_many(params, t_end=t_end, output_interval=cfg.output_interval, run_dir=output_dir / "engine",
+                           engine=engine)
+    rows, rmse = [], {}
+    for data, curve in zip(datasets, curves):
+        t, y = np.asarray(data.time_s), np.asarray(data.neck_ratio)
+        keep = t > 0
+        predicted = np.interp(t[keep], curve.time_s, curve.neck_ratio)
+        rmse[data.label] = float(np.sqrt(np.mean((predicted - y[keep]) ** 2)))
+        rows.append({"label": data.label, "file": str(data.path), "radius_m": data.radius, "rmse": rmse[data.label],
+                     "points": int(keep.sum()), "calibrated_on": [d["label"] for d in result["data"]]})
+    plot_prediction(curves, datasets, output_dir / "prediction.png", rmse=rmse,
+                    title=f"{cfg.material} {cfg.state}: prediction from radius alone ({result['formulation']})")
+    lines = ["# sinterflow prediction at the posterior mean of " + str(calibration_dir),
+             "# units: time_s [s], a_over_R [1]", "dataset,time_s,a_over_R"]
+    for data, curve in zip(datasets, curves):
+        lines += [f"{data.label},{t:.10g},{v:.10g}" for t, v in zip(curve.time_s, curve.neck_ratio)]
+    (output_dir / "prediction.csv").write_text("\n".join(lines) + "\n")
+    summary = {"calibration": str(calibration_dir), "formulation": result["formulation"], "parameters": mean,
+               "units": {"separation_distance": "m", "fluidity": "1/(Pa s)", "rmse": "1 (a/R)"}, "curves": rows}
+    (output_dir / "prediction.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return summary

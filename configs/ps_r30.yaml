@@ -6,8 +6,11 @@ material: PS
 state: virgin
 radius: 30.0e-6                 # m
 formulation: consistent
+# As in the paper, the plasticity depth is set so that merging ends at the measured a/R = 1.1
+# (the PS pair does not relax to a sphere): a/R_final^2 = k2max/(k2max - k1) phi_f = 1.1^2.
 contact:
   stiffness_per_radius: 1000.0   # N/m^2 (k1 = 1000 R)
+  plasticity_depth: 1.089        # phi_f [-] (0.9 * 1.1^2)
 parameters:
   consistent:
     separation_distance: 1.1e-5  # m

@@ -349,12 +349,15 @@ def _paragraph(c: Campaign, name: str, params: list[dict], times: list[dict], fr
         parts.append(text + ".")
         big = ref.get("fluidity_diff_percent")
         if big is not None and abs(big) > 10:
-            parts.append(" The reference formulation's rates are not dimensionally consistent, so δc and C1 absorb "
-                         "every numerical choice of the set-up (k1 = 10 R, f̂a = 0.0016 k1, the fluid limit) and the "
-                         "data used: the paper calibrated on its own drivers and, for PA12, on the spline-"
-                         "interpolated curve (the reference drivers' comments give C1 = 1.71 for another set-up with "
-                         "R = 35 µm), while sinterflow fits the raw points. Its posterior is a narrow valley in "
-                         "(δc, C1), so moderate set-up differences move C1 by tens of per cent.")
+            text = (" The reference formulation's rates are not dimensionally consistent, so δc and C1 absorb "
+                    "every numerical choice of the set-up (k1, f̂a = 0.0016 k1, the fluid limit) and the data "
+                    "used; its posterior is a narrow valley in (δc, C1), so moderate set-up differences move C1 by "
+                    "tens of per cent.")
+            if cfg.material == "PA12":
+                text += (" The paper calibrated on its own drivers and on the spline-interpolated curve (the "
+                         "reference drivers' comments give C1 = 1.71 for another set-up with R = 35 µm), while "
+                         "sinterflow fits the measured points themselves.")
+            parts.append(text)
     if con is not None:
         parts.append(f" Consistent formulation: δc = {con['separation_distance_um']:.3g} µm ± "
                      f"{con['separation_distance_cv_percent']:.2g} %, C1 = {con['fluidity']:.3g} 1/(Pa s) ± "
@@ -380,9 +383,13 @@ def _paragraph(c: Campaign, name: str, params: list[dict], times: list[dict], fr
                          f"{_fmt(row['t_full_merging_s'])} s (paper {_fmt(row['paper_t_full_merging_s'])} s); "
                          f"times are resolved to {_fmt(row['time_resolution_s'])} s.")
     if cfg.material == "PS":
-        parts.append(" The PS curves come from a non-isothermal, laser-heated pair and level off near a/R ≈ 1.08, "
-                     "below the DEM's full-coalescence plateau (1.269): no parameter set of either formulation "
-                     "can follow both the fast rise and that plateau, which bounds the RMSE.")
+        parts.append(" The PS curves come from a non-isothermal, laser-heated pair (the temperature, and with it "
+                     "the viscosity, changes during the measurement) and level off near a/R ≈ 1.08; as in the paper, "
+                     "the plasticity depth is set so that merging ends at a/R = 1.1. An isothermal law with "
+                     "constant C1 cannot follow both the very fast early rise and the late plateau, which bounds "
+                     "the RMSE in either formulation. The paper's 'full consolidation' times (0.11 s and 0.27 s) "
+                     "are closest to sinterflow's time to a/R = 1; its own full-merging time is the moment δp "
+                     "reaches the fluid limit (to 1e-6), which comes later.")
     if cfg.state == "aged1":
         parts.append(" Only a spline-interpolated first-aged curve exists (its dip at 16.3–17.0 s is an artefact "
                      "of the source), so this calibration fits a smoothed curve, not measurements.")

@@ -66,7 +66,8 @@ def test_reduced_campaign(tmp_path):
         assert text in report
 
     # nothing changed: nothing to do
-    assert make(paper, "-q", "paper", check=False).returncode == 0
+    assert make(paper, "-q", str(paper / "report.md"), check=False).returncode == 0
+    assert "sinterflow" not in make(paper, "-n", "paper").stdout
     # a changed config re-runs only what depends on it
     config = PROJECT_DIR / "configs" / "pa12_aged2.yaml"
     stamp = config.stat().st_mtime

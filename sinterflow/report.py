@@ -289,7 +289,8 @@ def figure_stress_rate(c: Campaign, path: Path) -> None:
         for j, (label, t, y, radius, gamma) in enumerate(_pa12_curves(c, formulation)):
             a = y * radius
             rate = np.gradient(a, t)
-            keep = (t > 0) & (rate > 0) & (a > 0)
+            # the growing neck only: once merging has ended the rate is numerical noise around zero
+            keep = (t > 0) & (a > 0) & (rate > 1e-3 * np.max(rate))
             stress = 2.0 * radius * gamma / a[keep] ** 2
             ax.loglog(rate[keep], stress, "-", color=f"C{j}", lw=1.8, label=label)
         ax.set_xlabel("rate of contact-radius growth da/dt [m/s]")

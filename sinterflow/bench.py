@@ -36,7 +36,8 @@ def bench_simulate(work: Path, repeats: int = 5) -> dict:
         walls.append(wall)
     summary = json.loads((work / "simulate0" / "summary.json").read_text())
     return {"target": "<= 1.0 s", "wall_s": min(walls), "engine_s": summary["engine_wall_time_s"],
-            "steps": summary["engine_steps"], "vs_plain_c": min(walls) / PLAIN_C_SECONDS}
+            "steps": summary["engine_steps"], "wall_vs_plain_c": min(walls) / PLAIN_C_SECONDS,
+            "engine_vs_plain_c": summary["engine_wall_time_s"] / PLAIN_C_SECONDS}
 
 
 def bench_batch(work: Path) -> dict:
@@ -52,13 +53,24 @@ def bench_batch(work: Path) -> dict:
     return {"target": "<= 10 s", "wall_s": wall, "launches": launches, "per_pair_s": wall / 50}
 
 
-def bench_build() -> dict:
-    """The engine build: cold time as recorded by the build, and a cached call."""
-    wall, _ = _timed(["sinterflow", "engine", "build"])
-    info = json.loads(subprocess.run(["sinterflow", "engine", "info", "--json"], capture_output=True,
-                                     text=True, check=True).stdout)
-    manifest = json.loads((Path(info["path"]).parent / "engine.json").read_text())
-    return {"target": "cold <= 900 s, cached <= 5 s", "cold_s": manifest.get("build_seconds"), "cached_s": wall}
+def bench_build(work: Path, cold: bool = True) -> dict:
+    """The engine build: a cold build in an empty cache (from the downloaded source), and a cached call."""
+    import os
+
+    from sinterflow.paths import sinterflow_home
+
+    wall_cached, _ = _timed(["sinterflow", "engine", "build"])
+    row = {"target": "cold <= 900 s, cached <= 5 s", "cached_s": wall_cached}
+    sources = sorted((sinterflow_home() / "sources").glob("liggghts_*.orig.tar.*"))
+    if cold and sources:
+        env = {**os.environ, "SINTERFLOW_HOME": str(work / "cold-home")}
+        started = time.perf_counter()
+        result = subprocess.run(["sinterflow", "engine", "build", "--source", str(sources[-1])], env=env,
+                                capture_output=True, text=True)
+        if result.returncode != 0:
+            raise SystemExit(f"cold build failed:\n{result.stderr[-2000:]}")
+        row["cold_s"] = time.perf_counter() - started
+    return row
 
 
 def bench_calibration(work: Path) -> dict:
@@ -77,7 +89,8 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     with tempfile.TemporaryDirectory(prefix="sinterflow-bench-") as tmp:
         work = Path(tmp)
-        results = {"engine build": bench_build(), "simulate 20 s PA12 pair": bench_simulate(work),
+        results = {"engine build": bench_build(work, cold="--no-cold" not in argv),
+                   "simulate 20 s PA12 pair": bench_simulate(work),
                    "batch of 50 parameter sets": bench_batch(work)}
         if "--no-calibration" not in argv:
             results["calibrate PA12 virgin (Exp91D)"] = bench_calibration(work)

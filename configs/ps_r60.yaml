@@ -29,7 +29,7 @@ calibration:
       separation_distance: {param_min: 1.0e-8, param_max: 9.0e-6, log_scale: true}
       fluidity: {param_min: 1.0e-3, param_max: 1000.0, log_scale: true}
   num_samples: 50
-  max_iterations: 10
+  max_iterations: 15
   ess_target: 0.3
   tol: 0.01
   sigma_start: 0.7

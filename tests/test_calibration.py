@@ -220,3 +220,57 @@ def test_dask_executor_gives_local_result(tmp_path, engine, dask_cluster):
     proc = _run_cli(config, remote, "--executor", "dask", "--scheduler", dask_cluster)
     assert proc.wait(timeout=300) == 0, proc.stderr.read()
     assert _results(remote) == _results(local)
+
+
+@pytest.mark.slow
+def test_resume_after_a_crashed_engine_run(tmp_path, engine):
+    """An engine run that crashes mid-calibration stops it with a clear error; --resume then completes it."""
+    counter, trigger = tmp_path / "launches", tmp_path / "crash"
+    wrapper = tmp_path / "engine.sh"
+    wrapper.write_text(
+        "#!/bin/sh\n"
+        f'if [ "$1" = "-h" ]; then exec {engine.path} -h; fi\n'
+        f"n=$(cat {counter} 2>/dev/null || echo 0); n=$((n+1)); echo $n > {counter}\n"
+        f'if [ -f {trigger} ] && [ "$n" -eq 3 ]; then echo "ERROR: simulated engine crash"; exit 1; fi\n'
+        f'exec {engine.path} "$@"\n')
+    wrapper.chmod(0o755)
+    config = small_config(tmp_path, num_samples=12, max_iterations=2, t_end=16.0)
+    reference = tmp_path / "uninterrupted"
+    proc = _run_cli(config, reference, "--engine", str(wrapper))
+    assert proc.wait(timeout=300) == 0, proc.stderr.read()
+
+    counter.unlink()
+    trigger.write_text("")
+    out = tmp_path / "crashed"
+    proc = _run_cli(config, out, "--engine", str(wrapper))
+    assert proc.wait(timeout=300) != 0
+    err = proc.stderr.read()
+    assert "simulated engine crash" in err and "Traceback" not in err and "run directory is kept" in err
+    assert (out / "iter_000" / "posterior.json").is_file()          # iteration 0 was complete
+    assert not (out / "iter_001" / "posterior.json").exists()
+    trigger.unlink()
+    proc = _run_cli(config, out, "--engine", str(wrapper), "--resume")
+    assert proc.wait(timeout=300) == 0, proc.stderr.read()
+    assert _results(out) == _results(reference)
+
+
+def test_joint_calibration_of_several_curves(tmp_path, engine):
+    """Several measured curves, each with its own radius, are calibrated jointly."""
+    raw = yaml.safe_load((CONFIGS_DIR / "pa12_virgin.yaml").read_text())
+    other = EXP91D.parent / "PA12_virgin_R30.44um_exp91C.csv"
+    raw["calibration"]["data"] = [{"file": str(EXP91D), "radius": 32.1e-6}, {"file": str(other)}]
+    raw["calibration"].update({"num_samples": 6, "max_iterations": 1})
+    raw["t_end"] = 16.0
+    path = tmp_path / "joint.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    result = Calibration(load_config(path), tmp_path / "out", engine=engine, progress=quiet()).run()
+    assert set(result["rmse"]) == {EXP91D.stem, other.stem}
+    record = json.loads((tmp_path / "out" / "iter_000" / "simulations" / "sample_0000.json").read_text())
+    assert [c["radius_m"] for c in record["curves"]] == [32.1e-6, 3.044e-5]
+    assert record["curves"][0]["a_over_R"] != record["curves"][1]["a_over_R"]
+    header = (tmp_path / "out" / "prediction.csv").read_text().splitlines()[2]
+    assert header == "dataset,time_s,a_over_R"
+    simulated = (tmp_path / "out" / "iter_000" / "simulated.csv").read_text().splitlines()
+    n_obs = sum(1 for d in (EXP91D, other) for ln in d.read_text().splitlines()
+                if ln and ln[0].isdigit() and float(ln.split(",")[0]) > 0)
+    assert len(simulated[2].split(",")) == 1 + n_obs

@@ -381,8 +381,7 @@ def _paragraph(c: Campaign, name: str, params: list[dict], times: list[dict], fr
             parts.append(f" Characteristic times (reference, calibrated): t_vis = {_fmt(row['t_vis_s'])} s "
                          f"(paper {_fmt(row['paper_t_vis_s'])} s), a/R = 1 at {_fmt(row['t_neck_ratio_1_s'])} s "
                          f"(paper {_fmt(row['paper_t_neck_ratio_1_s'])} s), full merging at "
-                         f"{_fmt(row['t_full_merging_s'])} s (paper {_fmt(row['paper_t_full_merging_s'])} s); "
-                         f"times are resolved to {_fmt(row['time_resolution_s'])} s.")
+                         f"{_fmt(row['t_full_merging_s'])} s (paper {_fmt(row['paper_t_full_merging_s'])} s).")
     if cfg.material == "PS":
         parts.append(" The PS curves come from a non-isothermal, laser-heated pair (the temperature, and with it "
                      "the viscosity, changes during the measurement) and level off near a/R ≈ 1.08; as in the paper, "
@@ -471,14 +470,17 @@ def build_report(root: str | Path) -> Path:
                      f"R = {sim['parameters']['radius'] * MICRO:.3g} µm): t_vis = {_fmt(row.get('t_vis_s'))} s "
                      f"(paper {_fmt(row.get('paper_t_vis_s'))} s), a/R = 1 at {_fmt(row.get('t_neck_ratio_1_s'))} s "
                      f"(paper {_fmt(row.get('paper_t_neck_ratio_1_s'))} s), full merging at "
-                     f"{_fmt(row.get('t_full_merging_s'))} s. t_vis is resolved to the output interval "
-                     f"({_fmt(row.get('time_resolution_s'))} s)."
+                     f"{_fmt(row.get('t_full_merging_s'))} s."
                      + (" Table 2 has no PEK HP3 row; PEEK 450PF's E, γ and C0 are used." if cfg.material == "PEK"
                         else "") + "\n")
     lines += ["## Calibrated parameters beside the paper's Tables 4 and 5\n", md_params,
               "\nThe paper's Tables 4 and 5 hold reference-formulation values; the consistent formulation's C1 is a "
               "true fluidity, compared through its equivalent viscosity 3/(16 C1) with the Frenkel fits below.\n",
-              "## Characteristic times\n", md_times, "## Frenkel viscosities\n", md_frenkel,
+              "## Characteristic times\n",
+              "t_vis is the 2 → 3 regime switch, located between outputs from the visco-elastic power law (the "
+              "switch happens at a known neck ratio); a/R = 1 is interpolated; full merging is the first output at "
+              "which δp reaches the fluid limit (to 1e-6), so it is resolved to the output interval.\n", md_times,
+              "## Frenkel viscosities\n", md_frenkel,
               "\nThe modified Frenkel model is fitted with its rate corrected so that it reduces to Frenkel's law at "
               "early times; the rate as printed in the specification gives viscosities 2/3 as large (same curves).\n"]
     if preds:

@@ -69,15 +69,32 @@ class Curve:
         factor = k2 / (k2 - 1.0) if p.fluid_limit == "reference" else 1.0
         return factor * p.plasticity_depth * p.radius
 
+    def regime_thresholds(self) -> dict[int, float]:
+        """a/R at which regimes 2 and 3 begin (spec 3a: rho = 2 a/R for equal spheres; spec 3b: a0, a_vis)."""
+        p = self.params
+        r_star = p.radius / 2.0
+        if p.formulation == "reference":
+            rho0 = (9.0 * math.pi * p.compliance * p.surface_tension / r_star) ** (1.0 / 3.0)
+            rho_vis = (63.0 * math.pi**3) ** 0.2 * (p.separation_distance / (4.0 * r_star)) ** 0.4
+            return {2: rho0 / 2.0, 3: rho_vis / 2.0}
+        from sinterflow.physics import analytic
+
+        a0 = analytic.jkr_neck_ratio(p.radius, p.compliance, p.surface_tension)
+        _, a_vis = analytic.viscous_transition(p.radius, p.fluidity, p.separation_distance, p.surface_tension)
+        return {2: a0, 3: max(a_vis, a0)}
+
     def characteristic_times(self) -> dict:
         """Regime-change times, the time a/R reaches 1.0, full merging and the plateau (spec 5)."""
         t, y, regime = self.time_s, self.neck_ratio, self.regime
         out: dict = {"time_resolution_s": float(t[1] - t[0]) if len(t) > 1 else None}
-        for name, r in (("t_viscoelastic_s", 2), ("t_vis_s", 3)):
+        # The regime changes happen at known neck ratios (spec 3): locate them between outputs by
+        # interpolating a/R, and keep the first output in each regime as well.
+        thresholds = self.regime_thresholds()
+        for name, r in (("t_viscoelastic", 2), ("t_vis", 3)):
             hits = np.nonzero(regime >= r)[0]
-            out[name] = float(t[hits[0]]) if len(hits) else None
-        hits = np.nonzero(regime >= 3)[0]
-        out["neck_ratio_at_t_vis"] = float(y[hits[0]]) if len(hits) else None
+            out[f"{name}_first_output_s"] = float(t[hits[0]]) if len(hits) else None
+            out[f"{name}_s"] = regime_start_time(t, y, thresholds[r]) if len(hits) else None
+        out["neck_ratio_at_t_vis"] = thresholds[3] if out["t_vis_s"] is not None else None
         out["t_neck_ratio_1_s"] = crossing_time(t, y, 1.0)
         merged = np.nonzero(self.plastic_overlap >= MERGED_FRACTION * self.fluid_limit_overlap)[0]
         out["t_full_merging_s"] = float(t[merged[0]]) if len(merged) else None
@@ -86,14 +103,32 @@ class Curve:
         return out
 
 
+def regime_start_time(t: np.ndarray, y: np.ndarray, level: float) -> float | None:
+    """When y reaches a regime's starting level: the previous regime's power law a ~ t^n, fitted on the two
+    outputs before the crossing, extrapolated to the level (exact while that regime holds)."""
+    above = np.nonzero(y >= level)[0]
+    if not len(above):
+        return None
+    k = above[0]
+    if k >= 3 and y[k - 2] > 0 and y[k - 1] > y[k - 2]:
+        exponent = math.log(y[k - 1] / y[k - 2]) / math.log(t[k - 1] / t[k - 2])
+        estimate = t[k - 1] * (level / y[k - 1]) ** (1.0 / exponent)
+        return float(min(max(estimate, t[k - 1]), t[k]))
+    return crossing_time(t, y, level)
+
+
 def crossing_time(t: np.ndarray, y: np.ndarray, level: float) -> float | None:
-    """First time y reaches level, interpolated linearly between outputs, or None."""
+    """First time y reaches level, interpolated between outputs (log-log where possible), or None."""
     above = np.nonzero(y >= level)[0]
     if not len(above):
         return None
     k = above[0]
     if k == 0:
         return float(t[0])
+    if t[k - 1] > 0 and y[k - 1] > 0:
+        # log-log interpolation: exact for the power laws a ~ t^(1/7) and a ~ t^(1/2) of stages 2 and 3
+        fraction = math.log(level / y[k - 1]) / math.log(y[k] / y[k - 1])
+        return float(t[k - 1] * (t[k] / t[k - 1]) ** fraction)
     return float(t[k - 1] + (level - y[k - 1]) * (t[k] - t[k - 1]) / (y[k] - y[k - 1]))
 
 

@@ -118,8 +118,12 @@ def test_summary_keys_and_consistency(virgin_run):
     # a/R = 1 is crossed between the two outputs around t_neck_ratio_1_s
     k = next(i for i, r in enumerate(rows) if float(r["a_over_R"]) >= 1.0)
     assert times[k - 1] <= summary["t_neck_ratio_1_s"] <= times[k]
-    first_viscous = next(float(r["time_s"]) for r in rows if int(r["regime"]) == 3)
-    assert summary["t_vis_s"] == pytest.approx(first_viscous, abs=1e-9)
+    first_viscous = next(i for i, r in enumerate(rows) if int(r["regime"]) == 3)
+    assert summary["t_vis_first_output_s"] == pytest.approx(times[first_viscous], abs=1e-9)
+    # the 2 -> 3 switch lies between the last visco-elastic output and the first viscous one
+    assert times[first_viscous - 1] <= summary["t_vis_s"] <= times[first_viscous]
+    assert float(rows[first_viscous - 1]["a_over_R"]) <= summary["neck_ratio_at_t_vis"]
+    assert summary["neck_ratio_at_t_vis"] <= float(rows[first_viscous]["a_over_R"])
     params = summary["parameters"]
     assert params["radius"] == 32.1e-6
     assert params["fluidity"] == 2.7e-5

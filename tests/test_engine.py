@@ -115,3 +115,15 @@ def test_batch_with_different_radii_groups_launches(engine, tmp_path):
     assert [c.params for c in curves] == sets
     assert curves[0].info["pairs_in_launch"] == 2 and curves[1].info["pairs_in_launch"] == 1
     assert curves[1].neck_ratio[-1] < curves[0].neck_ratio[-1]  # larger particles sinter more slowly
+
+
+def test_regime_change_time_between_outputs(engine):
+    """t_vis located between outputs agrees with a run that writes 100 times more often."""
+    cfg = load_config(CONFIGS_DIR / "pa12_virgin.yaml")
+    for formulation in ("reference", "consistent"):
+        params = cfg.pair(formulation=formulation)
+        coarse, fine = simulate_many([params], t_end=2.0, output_interval=1 / 6, engine=engine)[0], \
+            simulate_many([params], t_end=2.0, output_interval=1 / 600, engine=engine)[0]
+        t_coarse = coarse.characteristic_times()["t_vis_s"]
+        t_fine = fine.characteristic_times()["t_vis_first_output_s"]
+        assert t_coarse == pytest.approx(t_fine, abs=2 / 600 + 0.01 * t_fine)

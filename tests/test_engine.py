@@ -69,13 +69,9 @@ def test_consistent_formulation_follows_analytic_law(engine, material, radius, f
     expected = np.minimum(expected, plateau)
     t = curve.time_s
     assert t_vis < t_end  # the curve crosses all three stages
-    # The pair first snaps into adhesive contact (a few tc, during which f_n/Fa < 1), so the engine
-    # follows the analytic law with a small time lag t_lag; in stage 2 (a ~ t^(1/7)) that is a relative
-    # error of about t_lag / (7 t), below 2 % once t > 60 tc.
-    settled = t >= 60 * params.collision_time
-    assert settled[1] or settled[2]
-    rel = np.abs(curve.neck_ratio[settled] - expected[settled]) / expected[settled]
-    assert np.max(rel) < 0.02, f"max relative deviation {np.max(rel):.4f} at t = {t[settled][np.argmax(rel)]:.3g} s"
+    # from the first output (here 50-120 collision times in) to the plateau
+    rel = np.abs(curve.neck_ratio[1:] - expected[1:]) / expected[1:]
+    assert np.max(rel) < 0.02, f"max relative deviation {np.max(rel):.4f} at t = {t[1 + np.argmax(rel)]:.3g} s"
     assert curve.neck_ratio[-1] == pytest.approx(plateau, rel=1e-3)
     assert 3 in curve.regime and 2 in curve.regime
 

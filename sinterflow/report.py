@@ -191,6 +191,32 @@ def frenkel_rows(c: Campaign) -> list[dict]:
     return rows
 
 
+def frenkel_rows_without_data(c: Campaign) -> list[dict]:
+    """Materials without measured curves: Frenkel models fitted to the DEM curve run with the paper's values."""
+    rows = []
+    for name, sim in sorted(c.simulations.items()):
+        if name.endswith("-paper"):
+            continue
+        cfg = c.config(name)
+        t, y = _read_csv_curve(sim["dir"] / "curve.csv")
+        radius, gamma = sim["parameters"]["radius"], sim["parameters"]["surface_tension"]
+        # up to the end of growth: the plateau adds nothing to a viscosity fit
+        end = int(np.argmax(y >= 0.999 * y[-1])) + 1
+        row = {"config": name, "material": cfg.material, "state": cfg.state,
+               "curve": f"{name}: DEM curve with the paper's values (no data)", "radius_um": radius * MICRO,
+               "paper_viscosity_Pa_s": materials.frenkel_viscosity(cfg.material, cfg.state)}
+        for model in ("original", "modified"):
+            fit = analytic.fit_frenkel_viscosity(t[:end], y[:end], radius, gamma, model=model)
+            row[f"eta_{model}_ls_Pa_s"] = fit["viscosity"]
+            row[f"rmse_{model}_ls"] = fit["rmse"]
+        row["eta_modified_printed_ls_Pa_s"] = row["eta_modified_ls_Pa_s"] * 2.0 / 3.0
+        row["eta_modified_ls_diff_percent"] = _pct(row["eta_modified_ls_Pa_s"], row["paper_viscosity_Pa_s"])
+        row["eta_modified_printed_ls_diff_percent"] = _pct(row["eta_modified_printed_ls_Pa_s"],
+                                                           row["paper_viscosity_Pa_s"])
+        rows.append(row)
+    return rows
+
+
 def prediction_rows(c: Campaign) -> list[dict]:
     by_label: dict[str, dict] = {}
     for formulation, pred in sorted(c.predictions.items()):
@@ -303,6 +329,38 @@ def figure_stress_rate(c: Campaign, path: Path) -> None:
     plt.close(fig)
 
 
+def figure_simulated_material(c: Campaign, name: str, frenkel: list[dict], path: Path) -> None:
+    """A material without data: the DEM curve with the paper's values and both Frenkel models beside it."""
+    sim = c.simulations[name]
+    cfg = c.config(name)
+    t, y = _read_csv_curve(sim["dir"] / "curve.csv")
+    radius, gamma = sim["parameters"]["radius"], sim["parameters"]["surface_tension"]
+    fig, ax = plt.subplots(figsize=(7, 4.5), dpi=120)
+    ax.plot(t, y, "k-", lw=2, label="DEM, paper's Table 4/5 values (reference)")
+    row = next((r for r in frenkel if r["config"] == name), None)
+    paper_eta = materials.frenkel_viscosity(cfg.material, cfg.state)
+    tt = np.linspace(0, t[-1], 400)
+    if paper_eta is not None:
+        ax.plot(tt, analytic.frenkel_neck_ratio(tt, radius, gamma, paper_eta), color="C0", ls="--",
+                label=f"Frenkel, paper's η = {paper_eta:.4g} Pa s")
+        ax.plot(tt, analytic.modified_frenkel_neck_ratio(tt, radius, gamma, paper_eta), color="C1", ls="--",
+                label=f"modified Frenkel, paper's η = {paper_eta:.4g} Pa s")
+    if row is not None:
+        ax.plot(tt, analytic.modified_frenkel_neck_ratio(tt, radius, gamma, row["eta_modified_ls_Pa_s"]),
+                color="C1", label=f"modified Frenkel fitted to the DEM, η = {row['eta_modified_ls_Pa_s']:.3g} Pa s")
+    ax.set_xlabel("time t [s]")
+    ax.set_ylabel("neck ratio a/R [-]")
+    ax.set_ylim(0, 1.4)
+    ax.set_xlim(0, t[-1])
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="lower right")
+    ax.set_title(f"{LABELS.get((cfg.material, cfg.state), name)}, R = {radius * MICRO:.3g} µm (no measured curve)",
+                 fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
 def figure_simulations(c: Campaign, path: Path) -> None:
     """The materials without data, simulated with the paper's Table 4/5 values."""
     fig, ax = plt.subplots(figsize=(7, 4.5), dpi=120)
@@ -396,6 +454,17 @@ def _paragraph(c: Campaign, name: str, params: list[dict], times: list[dict], fr
     return "".join(parts) + "\n"
 
 
+def _frenkel_sentence(frenkel: list[dict], name: str) -> str:
+    row = next((r for r in frenkel if r["config"] == name), None)
+    if row is None:
+        return ""
+    text = (f" Fitted to this DEM curve, the modified Frenkel model needs η = {row['eta_modified_ls_Pa_s']:.3g} Pa s "
+            f"(original Frenkel {row['eta_original_ls_Pa_s']:.3g} Pa s)")
+    if row.get("paper_viscosity_Pa_s"):
+        text += f"; the paper gives η = {row['paper_viscosity_Pa_s']:.4g} Pa s"
+    return text + "."
+
+
 def build_report(root: str | Path) -> Path:
     """Write tables/, figures/ and report.md under root; return the report's path."""
     c = Campaign(Path(root))
@@ -403,7 +472,7 @@ def build_report(root: str | Path) -> Path:
     figures.mkdir(parents=True, exist_ok=True)
     params = parameter_rows(c)
     times = time_rows(c)
-    frenkel = frenkel_rows(c)
+    frenkel = frenkel_rows(c) + frenkel_rows_without_data(c)
     preds = prediction_rows(c)
     units = "units: radius_um and separation_distance_um in µm, fluidity in 1/(Pa s), viscosities in Pa s, " \
             "times in s, rmse in a/R, differences in %"
@@ -450,6 +519,9 @@ def build_report(root: str | Path) -> Path:
     if any(not n.endswith("-paper") for n in c.simulations):
         figure_simulations(c, figures / "no_data_materials.png")
         figure_files.append(("no_data_materials.png", "materials without data, paper's values"))
+        for name in sorted(n for n in c.simulations if not n.endswith("-paper")):
+            figure_simulated_material(c, name, frenkel, figures / f"{name}.png")
+            figure_files.append((f"{name}.png", f"DEM with the paper's values and Frenkel models: {name}"))
     timings = (c.root / "timings.csv").read_text() if (c.root / "timings.csv").is_file() else ""
     lines = ["# sinterflow: the paper's results reproduced\n",
              "Alvarez et al. (2021), DEM sintering of virgin and aged polymer powders, reproduced with sinterflow on "
@@ -471,6 +543,7 @@ def build_report(root: str | Path) -> Path:
                      f"(paper {_fmt(row.get('paper_t_vis_s'))} s), a/R = 1 at {_fmt(row.get('t_neck_ratio_1_s'))} s "
                      f"(paper {_fmt(row.get('paper_t_neck_ratio_1_s'))} s), full merging at "
                      f"{_fmt(row.get('t_full_merging_s'))} s."
+                     + _frenkel_sentence(frenkel, name)
                      + (" Table 2 has no PEK HP3 row; PEEK 450PF's E, γ and C0 are used." if cfg.material == "PEK"
                         else "") + "\n")
     lines += ["## Calibrated parameters beside the paper's Tables 4 and 5\n", md_params,

@@ -295,3 +295,30 @@ def test_summarize_by_hand():
                                rtol=1e-15)
     assert summary["most_probable_index"] == 1
     np.testing.assert_array_equal(summary["most_probable"], [3.0, -20.0])
+
+
+def test_progress_display_terminal_and_log_lines():
+    """One updating line on a terminal; plain log lines (final ones always) otherwise."""
+    import io
+
+    from sinterflow.calibration.loop import Progress
+
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    term = Terminal()
+    progress = Progress(stream=term)
+    progress.update("iteration 1/3  samples 10/50")
+    progress.update("iteration 1/3  samples 50/50  ESS 0.300  sigma 0.1", final=True)
+    text = term.getvalue()
+    assert text.count("\r\033[K") == 2 and text.endswith("sigma 0.1\n") and text.count("\n") == 1
+
+    log = io.StringIO()
+    progress = Progress(stream=log)
+    progress.update("iteration 1/3  samples 10/50")
+    progress.update("iteration 1/3  samples 20/50")     # within 5 s of the previous line: not repeated
+    progress.update("iteration 1/3  samples 50/50  ESS 0.300  sigma 0.1", final=True)
+    lines = log.getvalue().splitlines()
+    assert lines == ["iteration 1/3  samples 10/50", "iteration 1/3  samples 50/50  ESS 0.300  sigma 0.1"]
+    assert "\r" not in log.getvalue()

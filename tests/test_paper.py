@@ -44,16 +44,38 @@ def test_reduced_campaign(tmp_path):
         assert (paper / rel).is_file(), rel
     for stem in ("parameters", "times", "frenkel", "prediction"):
         assert (paper / "tables" / f"{stem}.csv").is_file() and (paper / "tables" / f"{stem}.md").is_file()
-    assert {"config", "formulation", "separation_distance_um", "separation_distance_cv_percent", "fluidity",
-            "fluidity_cv_percent", "paper_separation_distance_um", "paper_fluidity",
-            "separation_distance_diff_percent", "fluidity_diff_percent", "rmse",
-            "rmse_with_paper_parameters"} <= set(columns(paper / "tables" / "parameters.csv"))
-    assert {"t_vis_s", "paper_t_vis_s", "t_neck_ratio_1_s", "paper_t_neck_ratio_1_s", "t_full_merging_s",
-            "paper_t_full_merging_s"} <= set(columns(paper / "tables" / "times.csv"))
-    assert {"eta_original_ls_Pa_s", "eta_modified_ls_Pa_s", "paper_viscosity_Pa_s"} <= set(
-        columns(paper / "tables" / "frenkel.csv"))
-    assert {"curve", "radius_um", "rmse_consistent", "rmse_reference"} <= set(
-        columns(paper / "tables" / "prediction.csv"))
+    expected_columns = {
+        "parameters": ["config", "formulation", "radius_um", "separation_distance_um",
+                       "separation_distance_cv_percent", "paper_separation_distance_um",
+                       "separation_distance_diff_percent", "fluidity", "fluidity_cv_percent", "paper_fluidity",
+                       "fluidity_diff_percent", "equivalent_viscosity_Pa_s", "rmse", "rmse_with_paper_parameters",
+                       "iterations", "stopped_by", "paper_separation_distance_cv_percent",
+                       "paper_fluidity_cv_percent", "material", "state"],
+        "times": ["source", "formulation", "radius_um", "t_vis_s", "paper_t_vis_s", "t_vis_diff_percent",
+                  "neck_ratio_at_t_vis", "paper_neck_ratio_at_t_vis", "t_neck_ratio_1_s", "paper_t_neck_ratio_1_s",
+                  "t_neck_ratio_1_diff_percent", "t_full_merging_s", "paper_t_full_merging_s",
+                  "t_full_merging_diff_percent", "time_resolution_s", "material", "state"],
+        "frenkel": ["curve", "radius_um", "eta_original_ls_Pa_s", "rmse_original_ls", "eta_modified_ls_Pa_s",
+                    "rmse_modified_ls", "eta_modified_printed_ls_Pa_s", "eta_original_maxov_Pa_s",
+                    "eta_modified_maxov_Pa_s", "paper_viscosity_Pa_s", "eta_modified_ls_diff_percent",
+                    "eta_modified_printed_ls_diff_percent", "consistent_equivalent_viscosity_Pa_s", "material",
+                    "state"],
+        "prediction": ["curve", "radius_um", "points", "rmse_consistent", "rmse_reference"],
+    }
+    for stem, expected in expected_columns.items():
+        assert columns(paper / "tables" / f"{stem}.csv") == expected, stem
+        units = (paper / "tables" / f"{stem}.csv").read_text().splitlines()[0]
+        assert units.startswith("# units:"), stem
+        with open(paper / "tables" / f"{stem}.csv") as handle:
+            rows = list(csv.DictReader(line for line in handle if not line.startswith("#")))
+        assert rows, stem
+        md = (paper / "tables" / f"{stem}.md").read_text().splitlines()
+        assert len([ln for ln in md if ln.startswith("| ")]) == len(rows) + 1, stem
+    times = {r["source"]: r for r in csv.DictReader(
+        ln for ln in open(paper / "tables" / "times.csv") if not ln.startswith("#"))}
+    aged2 = times["paper's Table 4/5 values (pa12_aged2)"]
+    assert float(aged2["paper_t_vis_s"]) == 1.9 and float(aged2["t_vis_s"]) > 0
+    assert (paper / "figures" / "pa12_aged2.png").is_file()
     with open(paper / "tables" / "parameters.csv") as handle:
         rows = list(csv.DictReader(line for line in handle if not line.startswith("#")))
     reference = next(r for r in rows if r["formulation"] == "reference")

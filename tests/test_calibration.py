@@ -274,3 +274,25 @@ def test_joint_calibration_of_several_curves(tmp_path, engine):
     n_obs = sum(1 for d in (EXP91D, other) for ln in d.read_text().splitlines()
                 if ln and ln[0].isdigit() and float(ln.split(",")[0]) > 0)
     assert len(simulated[2].split(",")) == 1 + n_obs
+
+
+@pytest.mark.slow
+def test_ctrl_c_then_resume(tmp_path, engine):
+    """Ctrl-C (SIGINT) mid-iteration: a clean message, exit 130, and --resume gives the uninterrupted result."""
+    config = small_config(tmp_path, num_samples=12, max_iterations=2, t_end=16.0)
+    reference = tmp_path / "uninterrupted"
+    proc = _run_cli(config, reference)
+    assert proc.wait(timeout=300) == 0, proc.stderr.read()
+    out = tmp_path / "interrupted"
+    proc = _run_cli(config, out)
+    sims = out / "iter_001" / "simulations"
+    deadline = time.monotonic() + 300
+    while time.monotonic() < deadline and not list(sims.glob("sample_*.json")):
+        time.sleep(0.02)
+    os.killpg(proc.pid, signal.SIGINT)
+    assert proc.wait(timeout=60) == 130
+    err = proc.stderr.read()
+    assert "Interrupted" in err and "Traceback" not in err
+    resumed = _run_cli(config, out, "--resume")
+    assert resumed.wait(timeout=300) == 0, resumed.stderr.read()
+    assert _results(out) == _results(reference)

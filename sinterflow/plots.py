@@ -76,7 +76,8 @@ def plot_parameter_space(values, weights, names, lower, upper, log_scale, path: 
     fig, ax = plt.subplots(figsize=(6, 5), dpi=120)
     x = values[:, 0]
     y = values[:, 1] if values.shape[1] > 1 else np.zeros_like(x)
-    sc = ax.scatter(x, y, c=weights, cmap="viridis", s=30, edgecolors="k", linewidths=0.3)
+    sizes = 15 + 285 * np.asarray(weights) / max(float(np.max(weights)), 1e-300)  # area grows with the weight
+    sc = ax.scatter(x, y, c=weights, cmap="viridis", s=sizes, edgecolors="k", linewidths=0.3)
     best = int(np.argmax(weights))
     ax.plot(x[best], y[best], "r*", ms=14, label="most probable")
     fig.colorbar(sc, ax=ax, label="posterior weight [-]")

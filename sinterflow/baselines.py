@@ -40,10 +40,15 @@ def fit_frenkel_for_config(config_path: Path, *, method: str = "least_squares") 
     gamma = cfg.material_values["surface_tension"]
     return {"config": str(config_path), "material": cfg.material, "state": cfg.state,
             "paper_viscosity_Pa_s": materials.frenkel_viscosity(cfg.material, cfg.state),
-            "curves": [fit_frenkel(d, gamma, method=method) if method != "both" else
-                       {**fit_frenkel(d, gamma), "by_method": {m: fit_frenkel(d, gamma, method=m)["fits"]
-                                                               for m in ("least_squares", "max_overlap")}}
+            "curves": [fit_frenkel(d, gamma, method=method) if method != "both" else _both_methods(d, gamma)
                        for d in cfg.calibration.data]}
+
+
+def _both_methods(data: DataSet, surface_tension: float) -> dict:
+    """The least-squares fits as 'fits', and both methods under 'by_method'."""
+    by_method = {m: fit_frenkel(data, surface_tension, method=m) for m in ("least_squares", "max_overlap")}
+    return {**by_method["least_squares"],
+            "by_method": {m: fit["fits"] for m, fit in by_method.items()}}
 
 
 def predict_from_calibration(calibration_dir: Path, data_files: list[Path], output_dir: Path, *,

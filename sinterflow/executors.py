@@ -11,16 +11,17 @@ import os
 from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 
-from sinterflow.errors import ConfigError, EngineError
+from sinterflow.errors import ConfigError
 
 
 def run_chunk(task: dict) -> dict:
     """Run one chunk of pair simulations (executes in a worker); returns plain lists."""
-    from sinterflow.engine.profile import find_engine
+    from sinterflow.engine.profile import Engine
     from sinterflow.physics.parameters import PairParameters
     from sinterflow.simulate import simulate_many
 
-    engine = find_engine(task["engine_path"])
+    # the engine was located (and its binary probed) once, by the caller
+    engine = Engine(**{**task["engine"], "models": tuple(task["engine"]["models"])})
     params = [PairParameters(**p) for p in task["params"]]
     curves = simulate_many(params, t_end=task["t_end"], output_interval=task["output_interval"],
                            run_dir=Path(task["run_dir"]), engine=engine, timeout_s=task["timeout_s"])
@@ -107,5 +108,3 @@ def default_jobs() -> int:
     """All cores of this machine."""
     return os.cpu_count() or 1
 
-
-__all__ = ["DaskExecutor", "EngineError", "LocalExecutor", "make_executor", "run_chunk"]

@@ -17,6 +17,7 @@ import numpy as np
 from sinterflow import materials
 from sinterflow.config import load_config, read_curve
 from sinterflow.errors import ConfigError
+from sinterflow.paths import CONFIGS_DIR
 from sinterflow.physics import analytic
 from sinterflow.plots import plt
 
@@ -98,7 +99,7 @@ class Campaign:
                               fix="run `make paper` (or the reduced campaign in the Makefile's comment) first.")
 
     def config(self, name: str):
-        return load_config(Path(__file__).resolve().parent.parent / "configs" / f"{name}.yaml")
+        return load_config(CONFIGS_DIR / f"{name}.yaml")
 
 
 # ------------------------------------------------------------------------------------------- tables
@@ -277,7 +278,8 @@ def _pa12_curves(c: Campaign, formulation: str) -> list[tuple[str, np.ndarray, n
         cal = c.calibrations.get((name, formulation))
         if cal is not None:
             t, y = _read_csv_curve(cal["dir"] / "prediction.csv")
-            out.append((LABELS[("PA12", state)] + " (calibrated)", t, y, cal["data"][0]["radius_m"], 0.040))
+            out.append((LABELS[("PA12", state)] + " (calibrated)", t, y, cal["data"][0]["radius_m"],
+                        c.config(name).material_values["surface_tension"]))
         elif name in c.simulations and c.simulations[name]["parameters"]["formulation"] == formulation:
             sim = c.simulations[name]
             t, y = _read_csv_curve(sim["dir"] / "curve.csv")

@@ -98,6 +98,22 @@ def _run_cli(config: Path, out: Path, *extra: str, **kwargs) -> subprocess.Popen
                             text=True, start_new_session=True, **kwargs)
 
 
+def _wait_for_samples(directory: Path, count: int, timeout: float = 300) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and len(list(directory.glob("sample_*.json"))) < count:
+        time.sleep(0.02)
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory, engine):
+    """(config, results) of one uninterrupted reduced calibration, shared by the interruption tests."""
+    base = tmp_path_factory.mktemp("uninterrupted")
+    config = small_config(base, num_samples=12, max_iterations=2, t_end=16.0)
+    proc = _run_cli(config, base / "out")
+    assert proc.wait(timeout=300) == 0, proc.stderr.read()
+    return config, _results(base / "out")
+
+
 def _results(out: Path) -> dict:
     data = json.loads((out / "calibration.json").read_text())
     return {"parameters": data["parameters"], "history": data["history"], "rmse": data["rmse"],
@@ -105,19 +121,13 @@ def _results(out: Path) -> dict:
 
 
 @pytest.mark.slow
-def test_resume_after_kill_equals_uninterrupted(tmp_path, engine):
+def test_resume_after_kill_equals_uninterrupted(tmp_path, uninterrupted):
     """kill -9 in the middle of an iteration, then --resume: same posterior, no completed sample re-run."""
-    config = small_config(tmp_path, num_samples=12, max_iterations=3, t_end=16.0)
-    reference = tmp_path / "uninterrupted"
-    proc = _run_cli(config, reference)
-    assert proc.wait(timeout=300) == 0, proc.stderr.read()
-
+    config, reference = uninterrupted
     out = tmp_path / "interrupted"
     proc = _run_cli(config, out)
     sims = out / "iter_001" / "simulations"
-    deadline = time.monotonic() + 300
-    while time.monotonic() < deadline and len(list(sims.glob("sample_*.json"))) < 2:
-        time.sleep(0.02)
+    _wait_for_samples(sims, 2)
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
     done = sorted(sims.glob("sample_*.json"))
@@ -133,7 +143,7 @@ def test_resume_after_kill_equals_uninterrupted(tmp_path, engine):
 
     resumed = _run_cli(config, out, "--resume")
     assert resumed.wait(timeout=300) == 0, resumed.stderr.read()
-    assert _results(out) == _results(reference)
+    assert _results(out) == reference
     for name, stamp in stamps.items():
         assert (sims / name).stat().st_mtime_ns == stamp, f"{name} was run again"
 
@@ -211,19 +221,16 @@ def dask_cluster(tmp_path):
 
 
 @pytest.mark.slow
-def test_dask_executor_gives_local_result(tmp_path, engine, dask_cluster):
-    config = small_config(tmp_path, num_samples=10, max_iterations=2, t_end=16.0)
-    local = tmp_path / "local"
-    proc = _run_cli(config, local)
-    assert proc.wait(timeout=300) == 0, proc.stderr.read()
+def test_dask_executor_gives_local_result(tmp_path, uninterrupted, dask_cluster):
+    config, local = uninterrupted
     remote = tmp_path / "dask"
     proc = _run_cli(config, remote, "--executor", "dask", "--scheduler", dask_cluster)
     assert proc.wait(timeout=300) == 0, proc.stderr.read()
-    assert _results(remote) == _results(local)
+    assert _results(remote) == local
 
 
 @pytest.mark.slow
-def test_resume_after_a_crashed_engine_run(tmp_path, engine):
+def test_resume_after_a_crashed_engine_run(tmp_path, engine, uninterrupted):
     """An engine run that crashes mid-calibration stops it with a clear error; --resume then completes it."""
     counter, trigger = tmp_path / "launches", tmp_path / "crash"
     wrapper = tmp_path / "engine.sh"
@@ -234,12 +241,7 @@ def test_resume_after_a_crashed_engine_run(tmp_path, engine):
         f'if [ -f {trigger} ] && [ "$n" -eq 3 ]; then echo "ERROR: simulated engine crash"; exit 1; fi\n'
         f'exec {engine.path} "$@"\n')
     wrapper.chmod(0o755)
-    config = small_config(tmp_path, num_samples=12, max_iterations=2, t_end=16.0)
-    reference = tmp_path / "uninterrupted"
-    proc = _run_cli(config, reference, "--engine", str(wrapper))
-    assert proc.wait(timeout=300) == 0, proc.stderr.read()
-
-    counter.unlink()
+    config, reference = uninterrupted
     trigger.write_text("")
     out = tmp_path / "crashed"
     proc = _run_cli(config, out, "--engine", str(wrapper))
@@ -251,7 +253,8 @@ def test_resume_after_a_crashed_engine_run(tmp_path, engine):
     trigger.unlink()
     proc = _run_cli(config, out, "--engine", str(wrapper), "--resume")
     assert proc.wait(timeout=300) == 0, proc.stderr.read()
-    assert _results(out) == _results(reference)
+    # the wrapper is another binary (another engine hash) running the same engine: same posterior
+    assert _results(out) == reference
 
 
 def test_joint_calibration_of_several_curves(tmp_path, engine):
@@ -277,22 +280,17 @@ def test_joint_calibration_of_several_curves(tmp_path, engine):
 
 
 @pytest.mark.slow
-def test_ctrl_c_then_resume(tmp_path, engine):
+def test_ctrl_c_then_resume(tmp_path, uninterrupted):
     """Ctrl-C (SIGINT) mid-iteration: a clean message, exit 130, and --resume gives the uninterrupted result."""
-    config = small_config(tmp_path, num_samples=12, max_iterations=2, t_end=16.0)
-    reference = tmp_path / "uninterrupted"
-    proc = _run_cli(config, reference)
-    assert proc.wait(timeout=300) == 0, proc.stderr.read()
+    config, reference = uninterrupted
     out = tmp_path / "interrupted"
     proc = _run_cli(config, out)
     sims = out / "iter_001" / "simulations"
-    deadline = time.monotonic() + 300
-    while time.monotonic() < deadline and not list(sims.glob("sample_*.json")):
-        time.sleep(0.02)
+    _wait_for_samples(sims, 1)
     os.killpg(proc.pid, signal.SIGINT)
     assert proc.wait(timeout=60) == 130
     err = proc.stderr.read()
     assert "Interrupted" in err and "Traceback" not in err
     resumed = _run_cli(config, out, "--resume")
     assert resumed.wait(timeout=300) == 0, resumed.stderr.read()
-    assert _results(out) == _results(reference)
+    assert _results(out) == reference

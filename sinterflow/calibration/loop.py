@@ -25,7 +25,7 @@ import numpy as np
 from sinterflow.calibration import sampling, smc
 from sinterflow.config import Config, DataSet, ParameterBox
 from sinterflow.engine.profile import Engine, find_engine
-from sinterflow.errors import ConfigError, EngineError, SinterflowError
+from sinterflow.errors import ConfigError, EngineError
 from sinterflow.executors import LocalExecutor, run_chunk
 
 SCHEMA = 1
@@ -277,7 +277,7 @@ class Calibration:
             members = pending[start:start + size]
             flat = [p for i in members for p in pairs[i]]
             tasks.append({"key": members, "params": flat, "t_end": self.t_end,
-                          "output_interval": self.config.output_interval, "engine_path": self.engine.path,
+                          "output_interval": self.config.output_interval, "engine": self.engine.to_dict(),
                           "timeout_s": self.config.timeout_s,
                           "run_dir": str((directory / "engine" / f"chunk_{members[0]:04d}").resolve())})
         self.progress.update(self._status(k, done, n))
@@ -477,10 +477,3 @@ def _settings_dict(settings) -> dict:
             out[key] = value
     return out
 
-
-def calibrate(config: Config, output_dir: str | Path, **kwargs) -> dict:
-    """Run (or resume) a calibration; see Calibration."""
-    try:
-        return Calibration(config, output_dir, **kwargs).run()
-    except SinterflowError:
-        raise

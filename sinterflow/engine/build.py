@@ -252,8 +252,7 @@ def engine_dir(key: str, home: Path | None = None) -> Path:
     return (home or sinterflow_home()) / "engines" / key
 
 
-def build_engine(source: Path | None = None, *, jobs: int | None = None, force: bool = False,
-                 keep_tree: bool = True) -> dict:
+def build_engine(source: Path | None = None, *, jobs: int | None = None, force: bool = False) -> dict:
     """Build (or find cached) the sintering LIGGGHTS binary; return its manifest."""
     home = sinterflow_home()
     home.mkdir(parents=True, exist_ok=True)
@@ -303,7 +302,7 @@ def build_engine(source: Path | None = None, *, jobs: int | None = None, force: 
     if not built.is_file():
         raise BuildError(f"make finished but {built} is missing. Fix: read {build_log}.")
     binary = target / BINARY_NAME
-    shutil.copy2(built, binary)
+    shutil.move(built, binary)  # the compiled tree stays for fast rebuilds; its binary moves to the cache
     manifest = {
         "path": str(binary),
         "hash": key,
@@ -321,9 +320,6 @@ def build_engine(source: Path | None = None, *, jobs: int | None = None, force: 
     tmp.write_text(json.dumps(manifest, indent=2) + "\n")
     tmp.replace(manifest_path)
     _write_current(home, manifest)
-    if not keep_tree:
-        # keep the sources and objects for fast rebuilds, drop the big intermediate binary
-        built.unlink(missing_ok=True)
     log(f"built engine {key} in {manifest['build_seconds']} s: {binary}")
     manifest["cached"] = False
     return manifest

@@ -7,10 +7,12 @@ pairs never touch, so each curve is bitwise the curve of a run on its own.
 
 from __future__ import annotations
 
+import importlib
 import json
 import math
 import shutil
 import tempfile
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -278,6 +280,11 @@ def simulate_to_dir(params: PairParameters, output_dir: str | Path, *, t_end: fl
     output_dir.mkdir(parents=True, exist_ok=True)
     engine = engine or find_engine()
     started = time.perf_counter()
+    loader = None
+    if plot:
+        # importing matplotlib costs about as much as the engine run: do it while the engine works
+        loader = threading.Thread(target=importlib.import_module, args=("sinterflow.plots",), daemon=True)
+        loader.start()
     curve = simulate_many([params], t_end=t_end, output_interval=output_interval, run_dir=output_dir,
                           engine=engine, timeout_s=timeout_s)[0]
     wall = time.perf_counter() - started
@@ -304,6 +311,7 @@ def simulate_to_dir(params: PairParameters, output_dir: str | Path, *, t_end: fl
         summary["config"] = config
     _atomic_write(output_dir / "summary.json", json.dumps(summary, indent=2, default=_json_default) + "\n")
     if plot:
+        loader.join()
         from sinterflow.plots import plot_curve
 
         plot_curve(curve, output_dir / "curve.png", times=summary)

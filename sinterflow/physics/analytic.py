@@ -64,8 +64,6 @@ from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.integrate import quad, solve_ivp
-from scipy.optimize import brentq, minimize_scalar
 
 __all__ = [
     "FULL_COALESCENCE_NECK_RATIO",
@@ -228,6 +226,7 @@ def _log_time_angle_rate(log_scaled_time: float, state: np.ndarray) -> list[floa
 
 def _modified_frenkel_angle(dimensionless_time: np.ndarray, rate_factor: float) -> np.ndarray:
     """Neck angle θ [rad] at dimensionless times τ = γt/(R0 η) ≥ 0 (any order, any shape)."""
+    from scipy.integrate import solve_ivp  # scipy only where needed: the closed forms stay cheap to import
     tau = np.asarray(dimensionless_time, dtype=float)
     scaled = rate_factor * tau  # θ depends on k·τ only
     start = _SMALL_ANGLE**2
@@ -258,6 +257,8 @@ def modified_frenkel_neck_ratio(t: ArrayLike, radius: float, surface_tension: fl
 def modified_frenkel_time_to(neck_ratio: float, radius: float, surface_tension: float, viscosity: float,
                              form: ModifiedFrenkelForm = "corrected") -> float:
     """Time [s] at which the modified Frenkel model reaches a/R0 = neck_ratio (inf at or above 2^(1/3))."""
+    from scipy.integrate import quad
+    from scipy.optimize import brentq
     if neck_ratio <= 0.0:
         return 0.0
     if neck_ratio >= FULL_COALESCENCE_NECK_RATIO:
@@ -292,6 +293,7 @@ def fit_frenkel_viscosity(time_s: ArrayLike, neck_ratio: ArrayLike, radius: floa
     Returns a dict: ``viscosity`` [Pa s], ``rmse`` (root-mean-square a/R residual over the t > 0 points, for
     both methods), ``model``, ``method``, ``points_used`` (points that determined η: all t > 0 points, or 1).
     """
+    from scipy.optimize import minimize_scalar
     time = np.asarray(time_s, dtype=float).ravel()
     measured = np.asarray(neck_ratio, dtype=float).ravel()
     if time.shape != measured.shape:

@@ -42,7 +42,7 @@ clean:
 # campaign resumes (calibrations continue with --resume).  A reduced campaign for tests:
 #   make paper PAPER=/tmp/p PAPER_CAL=pa12_virgin PAPER_SIM=pa12_aged2 CAL_OPTS="--num-samples 8 --max-iterations 2"
 PAPER ?= results/paper
-NECK_DATA ?= ../shared/data/neck_growth
+NECK_DATA ?= data/neck_growth
 PAPER_CAL ?= pa12_virgin pa12_aged1 ps_r30 ps_r60
 PAPER_SIM ?= pa12_aged2 peek_450pf pek_hp3
 PAPER_FORMULATIONS ?= consistent reference

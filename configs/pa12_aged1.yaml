@@ -13,7 +13,7 @@ t_end: 20.0                      # s
 output_interval: 0.16666666666666666  # s
 calibration:
   data:
-    - file: ../../shared/data/neck_growth/derived/PA12_aged-1_R33.70um_spline121_MDPM.csv
+    - file: ../data/neck_growth/derived/PA12_aged-1_R33.70um_spline121_MDPM.csv
       radius: 33.7e-6
   parameters:
     consistent:

@@ -13,7 +13,7 @@ t_end: 20.0                      # s
 output_interval: 0.16666666666666666  # s
 calibration:
   data:
-    - file: ../../shared/data/neck_growth/raw/PA12_virgin_R32.10um_exp91D.csv
+    - file: ../data/neck_growth/raw/PA12_virgin_R32.10um_exp91D.csv
       radius: 32.1e-6
   parameters:
     consistent:

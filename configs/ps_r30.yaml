@@ -19,7 +19,7 @@ t_end: 1.1                       # s
 output_interval: 0.005           # s
 calibration:
   data:
-    - file: ../../shared/data/neck_growth/raw/PS_virgin_R30.00um_Hejmady_Rseries.csv
+    - file: ../data/neck_growth/raw/PS_virgin_R30.00um_Hejmady_Rseries.csv
       radius: 30.0e-6
   parameters:
     consistent:

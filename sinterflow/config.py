@@ -430,7 +430,7 @@ def read_curve(path: Path, *, radius: float | None = None, node: Node | None = N
     if not path.is_file():
         where = node.error if node is not None else (lambda m, fix=None: ConfigError(m, path=path, fix=fix))
         raise where(f"the data file {path} does not exist.", fix="check the path (it is relative to the "
-                    "config file); measured curves live in ../shared/data/neck_growth/.")
+                    "config file); the shipped measured curves are in data/neck_growth/ (see its INDEX.md).")
     header_radius = None
     times, ratios = [], []
     header_seen = False

@@ -1,4 +1,4 @@
-"""Shared fixtures: the built engine, the shared measured data, fake engines for failure tests."""
+"""Shared fixtures: the built engine, the shipped measured data, fake engines for failure tests."""
 
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ import pytest
 
 from sinterflow.paths import PROJECT_DIR
 
-SHARED_DATA = (PROJECT_DIR.parent / "shared" / "data" / "neck_growth").resolve()
-EXP91D = SHARED_DATA / "raw" / "PA12_virgin_R32.10um_exp91D.csv"
+NECK_DATA = (PROJECT_DIR / "data" / "neck_growth").resolve()
+EXP91D = NECK_DATA / "raw" / "PA12_virgin_R32.10um_exp91D.csv"
 
 
 @pytest.fixture(scope="session")

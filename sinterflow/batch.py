@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import csv
-import json
 import time
 from pathlib import Path
 
 from sinterflow.config import Config
 from sinterflow.engine.profile import Engine, find_engine
 from sinterflow.errors import ConfigError
+from sinterflow.fileio import atomic_write_text, write_json
 from sinterflow.simulate import simulate_many
 
 TABLE_COLUMNS = ("fluidity", "separation_distance", "radius")
@@ -69,9 +69,7 @@ def run_table(config: Config, table: list[dict[str, float]], output_dir: Path, *
     for k, curve in enumerate(curves):
         for row in zip(curve.time_s, curve.neck_ratio, curve.regime, curve.plastic_overlap, curve.normal_force):
             lines.append(f"{k},{row[0]:.10g},{row[1]:.10g},{int(row[2])},{row[3]:.10g},{row[4]:.10g}")
-    tmp = output_dir / "curves.csv.tmp"
-    tmp.write_text("\n".join(lines) + "\n")
-    tmp.replace(output_dir / "curves.csv")
+    atomic_write_text(output_dir / "curves.csv", "\n".join(lines) + "\n")
     launches = len({c.info["run_dir"] for c in curves})
     summary = {
         "units": "SI (m, s, kg, N, Pa)",
@@ -81,5 +79,5 @@ def run_table(config: Config, table: list[dict[str, float]], output_dir: Path, *
         "engine_hash": engine.hash,
         "wall_time_s": wall,
     }
-    (output_dir / "batch.json").write_text(json.dumps(summary, indent=2) + "\n")
+    write_json(output_dir / "batch.json", summary)
     return summary

@@ -52,3 +52,13 @@ class BuildError(SinterflowError):
     """Building LIGGGHTS with the sintering model failed."""
 
     exit_code = 4
+
+
+class OutputError(SinterflowError):
+    """A result file or directory cannot be written (full disk, read-only, not a directory, locked)."""
+
+    exit_code = 5
+
+    def __init__(self, message: str, *, fix: str | None = None):
+        self.fix = fix
+        super().__init__(message + (f" Fix: {fix}" if fix else ""))

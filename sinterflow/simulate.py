@@ -24,6 +24,7 @@ from sinterflow.engine.dump import read_local_dump
 from sinterflow.engine.profile import Engine, find_engine
 from sinterflow.engine.run import LOG_NAME, run_deck
 from sinterflow.errors import EngineError
+from sinterflow.fileio import atomic_write_text
 from sinterflow.paths import TEMPLATES_DIR
 from sinterflow.physics.parameters import PairParameters, time_grid
 
@@ -263,13 +264,7 @@ def write_curve_csv(curve: Curve, path: Path) -> None:
               f"# radius_m: {curve.params.radius!r}  formulation: {curve.params.formulation}",
               ",".join(name for name, _ in CURVE_COLUMNS)]
     rows = [",".join(f"{v:.10g}" if j != 2 else f"{int(v)}" for j, v in enumerate(row)) for row in columns]
-    _atomic_write(path, "\n".join(header + rows) + "\n")
-
-
-def _atomic_write(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    tmp.replace(path)
+    atomic_write_text(path, "\n".join(header + rows) + "\n")
 
 
 def simulate_to_dir(params: PairParameters, output_dir: str | Path, *, t_end: float, output_interval: float,
@@ -309,7 +304,7 @@ def simulate_to_dir(params: PairParameters, output_dir: str | Path, *, t_end: fl
     }
     if config is not None:
         summary["config"] = config
-    _atomic_write(output_dir / "summary.json", json.dumps(summary, indent=2, default=_json_default) + "\n")
+    atomic_write_text(output_dir / "summary.json", json.dumps(summary, indent=2, default=_json_default) + "\n")
     if plot:
         loader.join()
         from sinterflow.plots import plot_curve

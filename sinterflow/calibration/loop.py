@@ -27,33 +27,11 @@ from sinterflow.config import Config, DataSet, ParameterBox
 from sinterflow.engine.profile import Engine, find_engine
 from sinterflow.errors import ConfigError, EngineError
 from sinterflow.executors import LocalExecutor, run_chunk
+from sinterflow.fileio import atomic_write_text as atomic_write
+from sinterflow.fileio import write_json
 
 SCHEMA = 1
 PARAMETER_UNITS = {"separation_distance": "m", "fluidity": "1/(Pa s)"}
-
-
-def atomic_write(path: Path, text: str) -> None:
-    """Write a file so that it is either complete or absent."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "w") as handle:
-        handle.write(text)
-        handle.flush()
-        os.fsync(handle.fileno())
-    tmp.replace(path)
-
-
-def write_json(path: Path, data) -> None:
-    atomic_write(path, json.dumps(data, indent=2, default=_plain) + "\n")
-
-
-def _plain(value):
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, (np.floating, np.integer, np.bool_)):
-        return value.item()
-    if isinstance(value, Path):
-        return str(value)
-    raise TypeError(type(value))
 
 
 @dataclass(frozen=True)

@@ -22,6 +22,7 @@ from pathlib import Path
 
 from sinterflow.engine import patches
 from sinterflow.errors import BuildError
+from sinterflow.fileio import write_json
 from sinterflow.paths import MODEL_SOURCES_DIR, sinterflow_home
 
 PACKAGE = "liggghts"
@@ -316,9 +317,7 @@ def build_engine(source: Path | None = None, *, jobs: int | None = None, force: 
         "build_seconds": round(time.perf_counter() - started, 1),
         "licence": "LIGGGHTS and sinterflow's contact model: GPL-2.0-or-later",
     }
-    tmp = manifest_path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(manifest, indent=2) + "\n")
-    tmp.replace(manifest_path)
+    write_json(manifest_path, manifest)
     _write_current(home, manifest)
     log(f"built engine {key} in {manifest['build_seconds']} s: {binary}")
     manifest["cached"] = False
@@ -346,6 +345,4 @@ def _invalidate_model_objects(src: Path) -> None:
 def _write_current(home: Path, manifest: dict) -> None:
     """Remember the engine that the last build produced or confirmed."""
     record = {"hash": manifest["hash"], "source_sha256": manifest["source_sha256"], "path": manifest["path"]}
-    tmp = home / "current.json.tmp"
-    tmp.write_text(json.dumps(record, indent=2) + "\n")
-    tmp.replace(home / "current.json")
+    write_json(home / "current.json", record)

@@ -23,7 +23,7 @@ calibration:
       radius: 60.0e-6
   parameters:
     consistent:
-      separation_distance: {param_min: 1.0e-8, param_max: 5.0e-5, log_scale: true}
+      separation_distance: {param_min: 1.0e-8, param_max: 9.0e-6, log_scale: true}
       fluidity: {param_min: 1.0e-6, param_max: 1.0e-1, log_scale: true}
     reference:
       separation_distance: {param_min: 1.0e-8, param_max: 9.0e-6, log_scale: true}

@@ -77,10 +77,10 @@ materials:
   PEK:
     name: PEK HP3
     # The paper gives no Table 2 row for PEK HP3; its simulations reuse the PEEK values.
-    youngs_modulus: {value: 3.60e9, unit: Pa, source: paper Table 2 (PEEK 450PF row, assumed)}
-    surface_tension: {value: 35.0e-3, unit: N/m, source: paper Table 2 (PEEK 450PF row, assumed)}
-    poisson_ratio: {value: 0.40, unit: "1", source: paper Table 2 (PEEK 450PF row, assumed)}
-    compliance: {value: 1.39e-10, unit: 1/Pa, source: paper Table 2 (PEEK 450PF row, assumed)}
+    youngs_modulus: {value: 3.60e9, unit: Pa, source: "paper Table 2 (PEEK 450PF row, assumed)"}
+    surface_tension: {value: 35.0e-3, unit: N/m, source: "paper Table 2 (PEEK 450PF row, assumed)"}
+    poisson_ratio: {value: 0.40, unit: "1", source: "paper Table 2 (PEEK 450PF row, assumed)"}
+    compliance: {value: 1.39e-10, unit: 1/Pa, source: "paper Table 2 (PEEK 450PF row, assumed)"}
 
 # ---------------------------------------------------------------------------
 # Published calibrated parameters (paper Tables 4 and 5; reference formulation).

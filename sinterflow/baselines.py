@@ -13,33 +13,36 @@ from sinterflow.physics import analytic
 
 
 def fit_frenkel(data: DataSet, surface_tension: float, *, method: str = "least_squares") -> dict:
-    """η [Pa s] of the original and the modified Frenkel model fitted to one measured curve (spec §6)."""
+    """η [Pa s] of the original, the modified (published) and the rescaled modified Frenkel model (spec §6)."""
     t, y = np.asarray(data.time_s), np.asarray(data.neck_ratio)
     fits = {"original": analytic.fit_frenkel_viscosity(t, y, data.radius, surface_tension, model="original",
                                                        method=method),
             "modified": analytic.fit_frenkel_viscosity(t, y, data.radius, surface_tension, model="modified",
-                                                       method=method)}
-    # the spec's printed Pokluda rate is the corrected one slowed by 2/3 (see physics.analytic): same curve,
-    # viscosity 2/3 of the corrected fit
-    fits["modified_printed"] = {**fits["modified"], "viscosity": fits["modified"]["viscosity"] * 2.0 / 3.0,
-                                "model": "modified (rate as printed in the spec)"}
+                                                       method=method, form="published"),
+            "modified_rescaled": analytic.fit_frenkel_viscosity(t, y, data.radius, surface_tension,
+                                                                model="modified", method=method, form="rescaled")}
+    for key, form in (("modified", "published"), ("modified_rescaled", "rescaled")):
+        fits[key]["name"] = analytic.MODIFIED_FRENKEL_NAMES[form]
+    fits["original"]["name"] = "Frenkel"
     return {"data": str(data.path), "label": data.label, "radius_m": data.radius,
             "surface_tension_N_per_m": surface_tension, "method": method,
             "units": {"viscosity": "Pa s", "rmse": "1 (a/R)"}, "fits": fits}
 
 
-def fit_frenkel_for_config(config_path: Path, *, method: str = "least_squares") -> dict:
+def fit_frenkel_for_config(config_path: Path, *, method: str = "least_squares",
+                           materials_file: Path | None = None) -> dict:
     """Frenkel fits for every measured curve of a config, with the paper's value beside them.
 
     method "both" gives {"least_squares": ..., "max_overlap": ...} per curve.
     """
-    cfg = load_config(config_path)
+    cfg = load_config(config_path, materials_file=materials_file)
+    paper = None if cfg.custom_material else materials.frenkel_viscosity(cfg.material, cfg.state)
     if cfg.calibration is None:
         return {"config": str(config_path), "material": cfg.material, "state": cfg.state, "curves": [],
-                "paper_viscosity_Pa_s": materials.frenkel_viscosity(cfg.material, cfg.state)}
+                "paper_viscosity_Pa_s": paper}
     gamma = cfg.material_values["surface_tension"]
     return {"config": str(config_path), "material": cfg.material, "state": cfg.state,
-            "paper_viscosity_Pa_s": materials.frenkel_viscosity(cfg.material, cfg.state),
+            "paper_viscosity_Pa_s": paper,
             "curves": [fit_frenkel(d, gamma, method=method) if method != "both" else _both_methods(d, gamma)
                        for d in cfg.calibration.data]}
 
@@ -69,12 +72,10 @@ def predict_from_calibration(calibration_dir: Path, data_files: list[Path], outp
                            engine=engine)
     rows, rmse = [], {}
     for data, curve in zip(datasets, curves):
-        t, y = np.asarray(data.time_s), np.asarray(data.neck_ratio)
-        keep = t > 0
-        predicted = np.interp(t[keep], curve.time_s, curve.neck_ratio)
-        rmse[data.label] = float(np.sqrt(np.mean((predicted - y[keep]) ** 2)))
+        rmse[data.label] = analytic.neck_ratio_rmse(data.time_s, data.neck_ratio, curve.time_s, curve.neck_ratio)
         rows.append({"label": data.label, "file": str(data.path), "radius_m": data.radius, "rmse": rmse[data.label],
-                     "points": int(keep.sum()), "calibrated_on": [d["label"] for d in result["data"]]})
+                     "points": int(sum(t > 0 for t in data.time_s)),
+                     "calibrated_on": [d["label"] for d in result["data"]]})
     plot_prediction(curves, datasets, output_dir / "prediction.png", rmse=rmse,
                     title=f"{cfg.material} {cfg.state}: prediction from radius alone ({result['formulation']})")
     lines = ["# sinterflow prediction at the posterior mean of " + str(calibration_dir),

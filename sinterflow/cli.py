@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import functools
 import json
+import math
+import os
 import sys
 from pathlib import Path
 
@@ -22,6 +24,12 @@ def user_errors(func):
         except SinterflowError as exc:
             click.echo(f"Error: {exc}", err=True)
             sys.exit(exc.exit_code)
+        except OSError as exc:  # a file operation outside fileio's writers: still one paragraph, never a traceback
+            from sinterflow.fileio import output_error
+
+            error = output_error(Path(exc.filename or "a result file"), exc)
+            click.echo(f"Error: {error}", err=True)
+            sys.exit(error.exit_code)
         except KeyboardInterrupt:
             click.echo("Interrupted; everything already computed is kept on disk.", err=True)
             sys.exit(130)
@@ -78,8 +86,81 @@ def _overrides(radius, fluidity, separation_distance, formulation) -> dict:
 def _check_positive(name: str, value: float | None) -> None:
     from sinterflow.errors import ConfigError
 
-    if value is not None and not value > 0:
-        raise ConfigError(f"must be positive, got {value}.", field=name, fix=f"give {name} > 0 in SI units.")
+    if value is not None and not (value > 0 and math.isfinite(value)):
+        raise ConfigError(f"must be a positive finite number, got {value}.", field=name,
+                          fix=f"give {name} > 0 in SI units.")
+
+
+def _check_options(**options: float | None) -> None:
+    """Check --radius, --t-end, ... against the bounds of the config keys they override."""
+    from sinterflow.config import check_option
+
+    keys = {"radius": "radius", "fluidity": "parameters.fluidity",
+            "separation_distance": "parameters.separation_distance", "t_end": "t_end", "timeout": "engine.timeout_s"}
+    for name, value in options.items():
+        check_option(keys[name], value, "--" + name.replace("_", "-"))
+
+
+def _check_output(path: Path, *, create: bool) -> None:
+    """Refuse, before any engine run, an --output that is a file or cannot be written (read-only, full disk)."""
+    import tempfile
+
+    from sinterflow.errors import OutputError
+    from sinterflow.fileio import output_error
+
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise OutputError(f"--output {path} exists and is not a directory.",
+                          fix="choose another --output (sinterflow never replaces a file it did not write).")
+    probe_dir = path
+    try:
+        if create:
+            path.mkdir(parents=True, exist_ok=True)
+        else:
+            while not probe_dir.exists():
+                probe_dir = probe_dir.parent
+            if not probe_dir.is_dir():
+                raise OutputError(f"--output {path}: {probe_dir} is not a directory.", fix="choose another --output.")
+        fd, probe = tempfile.mkstemp(prefix=".sinterflow-probe-", dir=probe_dir)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise output_error(probe_dir, exc) from None
+
+
+_MATERIALS_OPTION = click.option(
+    "--materials", "materials_file", type=click.Path(path_type=Path), default=None,
+    help="A materials file (laid out like data/materials.yaml: each value with unit and source) instead of the "
+         "config's `materials:` or the shipped one.")
+
+
+def _config_path(config: Path) -> Path:
+    """CONFIG as given, or a shipped config of that name (pa12_virgin, pa12_virgin.yaml) when no such file exists."""
+    from sinterflow.paths import CONFIGS_DIR
+
+    config = Path(config)
+    if config.exists() or len(config.parts) != 1:
+        return config
+    shipped = CONFIGS_DIR / (config.name if config.suffix == ".yaml" else f"{config.name}.yaml")
+    return shipped if shipped.is_file() else config
+
+
+def _check_calibration_runs(cfg, formulation: str | None) -> None:
+    """The engine runs of a calibration are runnable: radius, t_end, output interval (before any engine run)."""
+    from sinterflow.config import check_run
+
+    settings = cfg.calibration
+    if settings is None or not settings.data:
+        return
+    formulation = formulation or cfg.formulation
+    boxes = settings.boxes.get(formulation, ())
+    lowest = {b.name: b.param_min for b in boxes}
+    t_end = max([cfg.t_end] + [d.time_s[-1] for d in settings.data])
+    for data in settings.data:
+        params = cfg.pair(radius=data.radius, formulation=formulation,
+                          fluidity=lowest.get("fluidity", 1.0),
+                          separation_distance=lowest.get("separation_distance", 1e-9))
+        check_run(params, t_end, cfg.output_interval, where=f"measured curve {data.label}", path=cfg.path)
 
 
 @main.command()
@@ -93,21 +174,25 @@ def _check_positive(name: str, value: float | None) -> None:
 @click.option("--t-end", type=float, default=None, help="Simulated time [s].")
 @click.option("--timeout", type=float, default=None, help="Engine time-out [s].")
 @click.option("--engine", "engine_path", default=None, help="A LIGGGHTS binary instead of the cached build.")
+@_MATERIALS_OPTION
 @user_errors
 def simulate(config: Path, output: Path, radius, fluidity, separation_distance, formulation, t_end, timeout,
-             engine_path) -> None:
-    """Simulate one particle pair and write curve.csv, summary.json and curve.png to OUTPUT."""
-    from sinterflow.config import load_config
+             engine_path, materials_file) -> None:
+    """Simulate one particle pair and write curve.csv, summary.json and curve.png to OUTPUT.
+
+    CONFIG is a YAML file, or the name of a shipped config (e.g. pa12_virgin) when no such file exists.
+    """
+    from sinterflow.config import check_run, load_config
     from sinterflow.engine.profile import find_engine
     from sinterflow.simulate import simulate_to_dir
 
-    for name, value in (("--radius", radius), ("--fluidity", fluidity),
-                        ("--separation-distance", separation_distance), ("--t-end", t_end),
-                        ("--timeout", timeout)):
-        _check_positive(name, value)
-    cfg = load_config(config)
+    _check_options(radius=radius, fluidity=fluidity, separation_distance=separation_distance, t_end=t_end,
+                   timeout=timeout)
+    cfg = load_config(_config_path(config), materials_file=materials_file, need_data=False)
     params = cfg.pair(**_overrides(radius, fluidity, separation_distance, formulation))
+    check_run(params, t_end or cfg.t_end, cfg.output_interval, path=cfg.path)
     found = find_engine(engine_path)
+    _check_output(output, create=True)
     _, summary = simulate_to_dir(params, output, t_end=t_end or cfg.t_end, output_interval=cfg.output_interval,
                                  engine=found, timeout_s=timeout or cfg.timeout_s,
                                  config={"file": str(cfg.path), "content": cfg.raw})
@@ -126,16 +211,21 @@ def simulate(config: Path, output: Path, radius, fluidity, separation_distance, 
 @click.option("--formulation", type=click.Choice(["reference", "consistent"]), default=None)
 @click.option("--t-end", type=float, default=None, help="Simulated time [s].")
 @click.option("--engine", "engine_path", default=None, help="A LIGGGHTS binary instead of the cached build.")
+@_MATERIALS_OPTION
 @user_errors
-def batch(config: Path, table: Path, output: Path, formulation, t_end, engine_path) -> None:
+def batch(config: Path, table: Path, output: Path, formulation, t_end, engine_path, materials_file) -> None:
     """Simulate every parameter set of TABLE (CSV: fluidity, separation_distance, radius) in few engine launches."""
     from sinterflow.batch import read_parameter_table, run_table
-    from sinterflow.config import load_config
+    from sinterflow.config import check_run, load_config
     from sinterflow.engine.profile import find_engine
 
-    _check_positive("--t-end", t_end)
-    cfg = load_config(config)
+    _check_options(t_end=t_end)
+    cfg = load_config(_config_path(config), materials_file=materials_file, need_data=False)
     rows = read_parameter_table(table)
+    for number, row in enumerate(rows, start=2):
+        check_run(cfg.pair(formulation=formulation, **row), t_end or cfg.t_end, cfg.output_interval,
+                  where=f"{table}, row {number}", path=cfg.path)
+    _check_output(output, create=True)
     summary = run_table(cfg, rows, output, formulation=formulation, t_end=t_end, engine=find_engine(engine_path))
     click.echo(f"{output}: {len(rows)} parameter sets in {summary['engine_launches']} engine launch(es), "
                f"{summary['wall_time_s']:.2f} s")
@@ -157,9 +247,10 @@ def batch(config: Path, table: Path, output: Path, formulation, t_end, engine_pa
 @click.option("--max-iterations", type=int, default=None, help="Override calibration.max_iterations.")
 @click.option("--restart-if-changed", is_flag=True,
               help="With --resume: start afresh instead of refusing when the config or engine changed.")
+@_MATERIALS_OPTION
 @user_errors
 def calibrate(config: Path, output: Path, formulation, jobs, executor, scheduler, resume, engine_path,
-              quiet, num_samples, max_iterations, restart_if_changed) -> None:
+              quiet, num_samples, max_iterations, restart_if_changed, materials_file) -> None:
     """Calibrate δc and C1 against the measured curve(s) of CONFIG with the iterative Bayesian filter."""
     from sinterflow.calibration.loop import Calibration, Progress
     from sinterflow.config import load_config
@@ -170,7 +261,9 @@ def calibrate(config: Path, output: Path, formulation, jobs, executor, scheduler
         from sinterflow.errors import ConfigError
 
         raise ConfigError(f"must be at least 1, got {jobs}.", field="--jobs", fix="give --jobs 1 or more.")
-    cfg = load_config(config)
+    cfg = load_config(_config_path(config), materials_file=materials_file)
+    _check_calibration_runs(cfg, formulation)
+    _check_output(output, create=False)
     found = find_engine(engine_path)
     pool = make_executor(executor, jobs=jobs or default_jobs(), scheduler=scheduler)
     try:
@@ -189,7 +282,9 @@ def calibrate(config: Path, output: Path, formulation, jobs, executor, scheduler
 @main.command("fit-frenkel")
 @click.argument("data", type=click.Path(path_type=Path), required=False)
 @click.option("--radius", type=float, default=None, help="Particle radius R [m] (default: the data file header).")
-@click.option("--material", default="PA12", show_default=True, help="Material of data/materials.yaml (for γ).")
+@click.option("--material", default=None,
+              help="Material for γ and the paper's η (default: the data file's '# material:' header).")
+@_MATERIALS_OPTION
 @click.option("--surface-tension", type=float, default=None, help="γ [N/m] instead of the material's.")
 @click.option("--config", "config_path", type=click.Path(path_type=Path), default=None,
               help="Fit every measured curve of a config instead of DATA.")
@@ -197,7 +292,7 @@ def calibrate(config: Path, output: Path, formulation, jobs, executor, scheduler
               show_default=True, help="Fit method; 'both' (with --config) records both.")
 @click.option("--output", "-o", type=click.Path(path_type=Path), default=None, help="Write the fits as JSON.")
 @user_errors
-def fit_frenkel(data, radius, material, surface_tension, config_path, method, output) -> None:
+def fit_frenkel(data, radius, material, surface_tension, config_path, method, output, materials_file) -> None:
     """Fit the viscosity η of the original and the modified Frenkel models to a measured curve (spec §6)."""
     from sinterflow import materials
     from sinterflow.baselines import fit_frenkel as fit_one
@@ -206,20 +301,34 @@ def fit_frenkel(data, radius, material, surface_tension, config_path, method, ou
     from sinterflow.errors import ConfigError
 
     if config_path is not None:
-        result = fit_frenkel_for_config(config_path, method=method)
+        result = fit_frenkel_for_config(_config_path(config_path), method=method, materials_file=materials_file)
         fits = result["curves"]
         paper = result["paper_viscosity_Pa_s"]
     else:
         if data is None:
             raise ConfigError("needs a DATA file or --config.", field="DATA", fix="give a measured curve CSV.")
-        _check_positive("--radius", radius)
+        _check_options(radius=radius)
         _check_positive("--surface-tension", surface_tension)
         if method == "both":
             raise ConfigError("'both' needs --config.", field="--method", fix="use least_squares or max_overlap.")
-        gamma = surface_tension or materials.material(material)["surface_tension"]
-        fits = [fit_one(read_curve(data, radius=radius), gamma, method=method)]
-        paper = materials.frenkel_viscosity(material)
-        result = {"material": material, "paper_viscosity_Pa_s": paper, "curves": fits}
+        curve = read_curve(Path(data), radius=radius)
+        name = material or curve.material
+        known = materials.material_names(materials_file)
+        if name is None and surface_tension is None:
+            raise ConfigError("names no material in a '# material:' header line.", path=data, field="material",
+                              fix=f"add '# material: NAME' ({', '.join(known)}) to the file, or pass --material NAME "
+                                  "or --surface-tension.")
+        if name is not None and name not in known:
+            raise ConfigError(f"unknown material '{name}'.", path=data if material is None else None,
+                              field="material" if material is None else "--material",
+                              fix=f"use one of {', '.join(known)}, pass --materials FILE with it, or give "
+                                  "--surface-tension.")
+        gamma = surface_tension or materials.material(name, materials_file)["surface_tension"]
+        fits = [fit_one(curve, gamma, method=method)]
+        state = curve.state or "virgin"
+        paper = (materials.frenkel_viscosity(name, state)
+                 if name is not None and materials_file is None and surface_tension is None else None)
+        result = {"material": name, "state": state, "paper_viscosity_Pa_s": paper, "curves": fits}
     for item in fits:
         click.echo(f"{item['label']} (R = {item['radius_m'] * 1e6:.4g} µm, {item['method']}):")
         for name, fit in item["fits"].items():
@@ -227,8 +336,12 @@ def fit_frenkel(data, radius, material, surface_tension, config_path, method, ou
     if paper is not None:
         click.echo(f"  paper              η = {paper:10.4g} Pa s")
     if output is not None:
+        from sinterflow.fileio import write_json
+
+        if Path(output).is_dir():
+            raise ConfigError("is a directory.", path=output, field="--output", fix="give a JSON file name.")
         Path(output).parent.mkdir(parents=True, exist_ok=True)
-        Path(output).write_text(json.dumps(result, indent=2) + "\n")
+        write_json(output, result)
 
 
 @main.command()

@@ -1,97 +1,174 @@
 """YAML configuration → validated, typed objects.  Errors name the file, the line, the field and the fix.
 
-The config is validated once, here; everything below trusts it.  Parameter names follow
-GrainLearning where its users know them (num_samples, param_min, param_max, ess_target, sigma_tol).
+The config is validated once, here; everything below trusts it.  Every scalar key is declared once in KEYS
+(name, type, default, bounds, unit, description): the table drives the parser, the dataclass defaults and the
+README's key list (tests/test_errors.py checks the README against `keys_markdown()`).  Adding a key is one
+line in KEYS plus the line that reads it.  Parameter names follow GrainLearning where its users know them
+(num_samples, param_min, param_max, ess_target, sigma_tol).
 """
 
 from __future__ import annotations
 
 import math
-import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from sinterflow import materials
 from sinterflow.errors import ConfigError
+from sinterflow.physics.analytic import FULL_COALESCENCE_NECK_RATIO
 from sinterflow.physics.parameters import FLUID_LIMITS, FORMULATIONS, PairParameters, make_pair_parameters
+from sinterflow.yamlnodes import Node, finite_float, load_yaml, read_text
+
+__all__ = ["KEYS", "Key", "Node", "Section", "Config", "CalibrationSettings", "DataSet", "ParameterBox",
+           "load_config", "load_yaml", "read_curve", "check_option", "check_run", "keys_markdown", "default"]
 
 CALIBRATED_PARAMETERS = ("separation_distance", "fluidity")
-# Values from data/materials.yaml that a config may override, with their SI unit.
-SYSTEM_KEYS = {
-    "density": "kg/m^3", "stiffness_per_radius": "N/m^2", "unloading_ratio": "1", "cohesion_ratio": "1",
-    "restitution": "1", "plasticity_depth": "1", "adhesion_ratio": "1/m", "timestep_fraction": "1",
-}
+PARAMETER_UNITS = {"separation_distance": "m", "fluidity": "1/(Pa s)"}
+# Values from data/materials.yaml that a config's `contact:` block may override, with their SI unit.
+SYSTEM_KEYS = {name: unit for name, (unit, _) in materials.SYSTEM_PROPERTIES.items()}
 MATERIAL_KEYS = {"surface_tension": "N/m", "compliance": "1/Pa"}
 
 
-# ----------------------------------------------------------------------------- YAML with line numbers
-
-# YAML 1.1 (PyYAML) reads an exponent without a dot, e.g. 3e-5, as text; YAML 1.2 reads it as a number.
-_YAML12_FLOAT = re.compile(r"^[-+]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)[eE][-+]?[0-9]+$")
+# ----------------------------------------------------------------------------- the key table
 
 
-class Node:
-    """A YAML value with the file and line it came from."""
+@dataclass(frozen=True)
+class Key:
+    """One config key: dotted name, type, default, bounds [low, high] (open where flagged), unit, description."""
 
-    def __init__(self, value: Any, path: Path, line: int, name: str):
-        self.value, self.path, self.line, self.name = value, path, line, name
+    name: str
+    kind: str                       # number | integer | choice | boolean | string | block
+    default: Any
+    description: str
+    unit: str = ""
+    low: float | None = None
+    high: float | None = None
+    low_open: bool = False          # value must be > low (else >= low)
+    high_open: bool = False         # value must be < high (else <= high)
+    choices: tuple[str, ...] = ()
+    why: str = ""                   # why the bounds are what they are (said in the error)
 
-    def __repr__(self) -> str:
-        return repr(self.value)
+    @property
+    def leaf(self) -> str:
+        """The key's name inside its section."""
+        return self.name.rsplit(".", 1)[-1]
 
-    def error(self, message: str, fix: str | None = None) -> ConfigError:
-        """A ConfigError pointing at this value."""
-        return ConfigError(message, path=self.path, line=self.line, field=self.name, fix=fix)
+    def bounds_text(self) -> str:
+        """The bounds as an interval, e.g. '(0, 3600]'."""
+        if self.low is None and self.high is None:
+            return ""
+        low = "-inf" if self.low is None else f"{self.low:g}"
+        high = "inf" if self.high is None else f"{self.high:g}"
+        opening = "(" if self.low_open or self.low is None else "["
+        closing = ")" if self.high_open or self.high is None else "]"
+        return f"{opening}{low}, {high}{closing}"
+
+    def check(self, value: float, fail) -> None:
+        """Raise fail(message, fix) when value lies outside the bounds."""
+        below = self.low is not None and (value <= self.low if self.low_open else value < self.low)
+        above = self.high is not None and (value >= self.high if self.high_open else value > self.high)
+        if below or above:
+            unit = f" {self.unit}" if self.unit and self.unit != "1" else ""
+            why = f" ({self.why})" if self.why else ""
+            if self.low == 0 and self.low_open and self.high is None:
+                fail(f"must be positive{unit and ' in' + unit}, got {value:g}.", "give a value > 0.")
+            fail(f"{value:g}{unit} lies outside {self.bounds_text()}{unit}{why}.",
+                 f"give a value in {self.bounds_text()}{unit}.")
 
 
-def _convert(node: yaml.Node, path: Path, name: str) -> Node:
-    line = node.start_mark.line + 1
-    if isinstance(node, yaml.MappingNode):
-        out: dict[str, Node] = {}
-        for key_node, value_node in node.value:
-            key = str(key_node.value)
-            full = f"{name}.{key}" if name else key
-            if key in out:
-                raise ConfigError("the key appears twice.", path=path, line=key_node.start_mark.line + 1,
-                                  field=full, fix="keep one of them.")
-            out[key] = _convert(value_node, path, full)
-        return Node(out, path, line, name)
-    if isinstance(node, yaml.SequenceNode):
-        return Node([_convert(v, path, f"{name}[{i}]") for i, v in enumerate(node.value)], path, line, name)
-    value = yaml.safe_load(yaml.serialize(node))
-    if isinstance(value, str) and node.style is None and _YAML12_FLOAT.match(value):
-        value = float(value)
-    return Node(value, path, line, name)
+# Bounds with their reasons.  Radius: polymer powders for powder-bed fusion are 10-150 µm; below 0.1 µm the
+# JKR neck alone exceeds a/R ~ 0.15 and the DEM pair is no longer a powder pair; above 1 mm it is no powder.
+_RADIUS_WHY = "a powder particle radius in m: 1e-7 (0.1 µm) to 1e-3 (1 mm)"
+# t_end: the slowest shipped curve (PA12 second aged) reaches a/R = 1 at 13 s and every measured curve ends by
+# 20 s; one hour is two orders beyond any curve's need and already ~1e8 engine steps for PA12.
+_T_END_WHY = "one hour is two orders beyond any measured curve (all end by 20 s) and ~1e8 engine steps"
+MAX_ENGINE_STEPS = 2e8
+"""A run needing more steps (t_end / Δt) is refused: about 5 min of engine time at ~1.5 µs per step."""
+MAX_DATA_NECK_RATIO = 1.2 * FULL_COALESCENCE_NECK_RATIO
+"""A measured a/R above this (20 % above full coalescence, 2^(1/3)) is not a neck ratio (a/D? percent?)."""
+
+KEYS: tuple[Key, ...] = (
+    Key("description", "string", None, "free text"),
+    Key("material", "block", None, "a material of data/materials.yaml, of the `materials` file, or an inline "
+        "block {name, surface_tension, compliance, ...} each {value, unit, source}"),
+    Key("materials", "string", None, "a materials file (same format as data/materials.yaml), relative to the "
+        "config; `--materials FILE` overrides it"),
+    Key("state", "string", "virgin", "virgin, aged1, aged2 (selects the paper's published values)"),
+    Key("radius", "number", None, "particle radius R (default: the first measured curve's)", "m",
+        low=1e-7, high=1e-3, why=_RADIUS_WHY),
+    Key("formulation", "choice", "consistent", "rate formulation of the contact law", choices=FORMULATIONS),
+    Key("fluid_limit", "choice", "reference", "fluid limit of the plastic overlap", choices=FLUID_LIMITS),
+    Key("parameters", "block", None, "`separation_distance` [m] (< R) and `fluidity` [1/(Pa s)], optionally per "
+        "formulation"),
+    Key("parameters.separation_distance", "number", None, "separation distance δc (must be < R)", "m",
+        low=0.0, low_open=True),
+    Key("parameters.fluidity", "number", None, "fluidity C1", "1/(Pa s)", low=0.0, low_open=True),
+    Key("t_end", "number", 20.0, "simulated time", "s", low=0.0, high=3600.0, low_open=True, why=_T_END_WHY),
+    Key("output_interval", "number", 1.0 / 6.0, "time between outputs (>= the time step, <= t_end)", "s",
+        low=0.0, low_open=True),
+    Key("contact", "block", None, "overrides of data/materials.yaml: " + ", ".join(SYSTEM_KEYS) + ", "
+        + ", ".join(MATERIAL_KEYS)),
+    Key("engine.timeout_s", "number", 600.0, "engine time-out", "s", low=0.0, high=1e6, low_open=True),
+    Key("calibration", "block", None, "the Bayesian calibration (only `calibrate` needs it)"),
+    Key("calibration.data", "block", None, "measured curves, each {file, radius [m], label}; several are "
+        "calibrated jointly"),
+    Key("calibration.parameters", "block", None, "prior boxes {param_min, param_max, log_scale} per parameter, "
+        "optionally per formulation"),
+    Key("calibration.num_samples", "integer", 50, "samples per iteration", low=2, high=100_000),
+    Key("calibration.max_iterations", "integer", 10, "iterations at most", low=1, high=1000),
+    Key("calibration.ess_target", "number", 0.3, "target effective sample size fraction", low=0.0, high=1.0,
+        low_open=True, high_open=True),
+    Key("calibration.tol", "number", 0.01, "stop when the posterior mean moves less than this (relative)",
+        low=0.0, low_open=True),
+    Key("calibration.sigma_tol", "number", 1e-4, "stop when σ falls below this", low=0.0, low_open=True),
+    Key("calibration.sigma_start", "number", 0.7, "first σ of the likelihood (relative)", low=0.0, low_open=True),
+    Key("calibration.max_components", "integer", 1, "Gaussian-mixture components at most", low=1, high=100),
+    Key("calibration.covariance_type", "choice", "full", "mixture covariance",
+        choices=("full", "tied", "diag", "spherical")),
+    Key("calibration.inside_box", "boolean", True, "keep resampled points inside the box"),
+    Key("calibration.skip_zero_time", "boolean", True, "leave the t = 0 points out of the likelihood and the RMSE"),
+    Key("calibration.seed", "integer", 0, "random seed (numpy's range)", low=0, high=2**32 - 1),
+)
+_BY_NAME = {k.name: k for k in KEYS}
 
 
-def load_yaml(path: str | Path) -> Node:
-    """Parse a YAML file into Nodes that remember their lines."""
-    path = Path(path)
-    if not path.is_file():
-        raise ConfigError("the configuration file does not exist.", path=path,
-                          fix="check the path; ready configs are in configs/.")
-    try:
-        root = yaml.compose(path.read_text())
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        raise ConfigError(f"is not valid YAML ({getattr(exc, 'problem', exc)}).", path=path,
-                          line=mark.line + 1 if mark else None, fix="correct the YAML syntax.") from None
-    if root is None or not isinstance(root, yaml.MappingNode):
-        raise ConfigError("must be a YAML mapping of keys to values.", path=path, line=1,
-                          fix="start from one of the files in configs/.")
-    return _convert(root, path, "")
+def default(name: str) -> Any:
+    """The default of a key of KEYS (dotted name)."""
+    return _BY_NAME[name].default
+
+
+def _keys_under(prefix: str) -> set[str]:
+    depth = prefix.count(".") + 1 if prefix else 0
+    return {k.name.split(".")[depth] for k in KEYS
+            if (k.name.startswith(prefix + ".") if prefix else True) and k.name.count(".") >= depth}
+
+
+def keys_markdown() -> str:
+    """The README's key list, generated from KEYS."""
+    lines = ["| key | type | default | unit | bounds | meaning |", "|---|---|---|---|---|---|"]
+    for k in KEYS:
+        kind = "/".join(k.choices) if k.kind == "choice" else ("mapping" if k.kind == "block" else k.kind)
+        shown = "–" if k.default is None else (f"{k.default:.6g}" if isinstance(k.default, float) else
+                                               str(k.default).lower() if isinstance(k.default, bool) else k.default)
+        lines.append(f"| `{k.name}` | {kind} | {shown} | {k.unit or '–'} | {k.bounds_text() or '–'} | "
+                     f"{k.description} |")
+    return "\n".join(lines)
+
+
+# ----------------------------------------------------------------------------- typed access to a mapping
 
 
 class Section:
     """Typed access to a mapping node; unknown keys are errors."""
 
-    def __init__(self, node: Node, allowed: set[str]):
+    def __init__(self, node: Node, allowed: set[str], prefix: str | None = None):
         if not isinstance(node.value, dict):
-            raise node.error("must be a mapping of keys to values.", fix="write key: value pairs under it.")
+            shown = "nothing" if node.value is None else repr(node.value)
+            raise node.error(f"must be a mapping of keys to values, got {shown}.",
+                             fix="write key: value pairs under it.")
         self.node = node
+        self.prefix = node.name if prefix is None else prefix
         for key, child in node.value.items():
             if key not in allowed:
                 raise ConfigError("unknown key.", path=child.path, line=child.line, field=child.name,
@@ -100,40 +177,61 @@ class Section:
     def get(self, key: str) -> Node | None:
         return self.node.value.get(key)
 
+    def read(self, key: Key | str) -> Any:
+        """The value of a key of KEYS (or its default), read by its declared type and checked against its bounds."""
+        spec = key if isinstance(key, Key) else _BY_NAME[f"{self.prefix}.{key}" if self.prefix else key]
+        if spec.kind == "number":
+            return self.number(spec.leaf, spec.default, unit=spec.unit, spec=spec)
+        if spec.kind == "integer":
+            return self.integer(spec.leaf, spec.default, spec=spec)
+        if spec.kind == "choice":
+            return self.choice(spec.leaf, spec.default, spec.choices)
+        if spec.kind == "boolean":
+            return self.boolean(spec.leaf, spec.default)
+        if spec.kind == "string":
+            return self.string(spec.leaf, spec.default)
+        raise ValueError(f"{spec.name} is a block; read it with section()")
+
     def number(self, key: str, default: float | None = None, *, positive: bool = False,
-               nonnegative: bool = False, unit: str = "") -> float | None:
+               nonnegative: bool = False, unit: str = "", spec: Key | None = None) -> float | None:
         child = self.get(key)
         if child is None:
             return default
-        value = child.value
-        unit_text = f" in {unit}" if unit else ""
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise child.error(f"must be a number{unit_text}, got {value!r}.",
-                              fix=f"write a plain SI number{unit_text}, e.g. 3.21e-5 (no unit suffix).")
-        value = float(value)
-        if not math.isfinite(value):
-            raise child.error(f"must be finite, got {value}.")
+        unit_text = f" in {unit}" if unit and unit != "1" else ""
+        value = finite_float(child, unit_text)
         if positive and value <= 0:
             raise child.error(f"must be positive{unit_text}, got {value}.", fix="give a value > 0.")
         if nonnegative and value < 0:
             raise child.error(f"must not be negative{unit_text}, got {value}.", fix="give a value >= 0.")
+        if spec is not None:
+            spec.check(value, lambda message, fix: _raise(child.error(message, fix=fix)))
         return value
 
-    def integer(self, key: str, default: int, *, minimum: int | None = None) -> int:
+    def integer(self, key: str, default: int | None = None, *, minimum: int | None = None,
+                maximum: int | None = None, spec: Key | None = None) -> int | None:
         child = self.get(key)
         if child is None:
             return default
         if isinstance(child.value, bool) or not isinstance(child.value, int):
-            raise child.error(f"must be an integer, got {child.value!r}.", fix="write a whole number, e.g. 50.")
+            shown = "nothing" if child.value is None else repr(child.value)
+            raise child.error(f"must be an integer, got {shown}.", fix="write a whole number, e.g. 50.")
+        if spec is not None:
+            minimum = spec.low if minimum is None else minimum
+            maximum = spec.high if maximum is None else maximum
+        why = f" ({spec.why})" if spec is not None and spec.why else ""
         if minimum is not None and child.value < minimum:
-            raise child.error(f"must be at least {minimum}, got {child.value}.", fix=f"give a value >= {minimum}.")
+            raise child.error(f"must be at least {minimum}, got {_short_int(child.value)}{why}.",
+                              fix=f"give a whole number >= {minimum}.")
+        if maximum is not None and child.value > maximum:
+            raise child.error(f"must be at most {maximum}, got {_short_int(child.value)}{why}.",
+                              fix=f"give a whole number <= {maximum}.")
         return int(child.value)
 
     def choice(self, key: str, default: str, choices: tuple[str, ...]) -> str:
         child = self.get(key)
         if child is None:
             return default
-        if child.value not in choices:
+        if not isinstance(child.value, str) or child.value not in choices:
             raise child.error(f"must be one of {', '.join(choices)}, got {child.value!r}.",
                               fix=f"use one of {', '.join(choices)}.")
         return str(child.value)
@@ -143,7 +241,8 @@ class Section:
         if child is None:
             return default
         if not isinstance(child.value, (str, int, float)) or isinstance(child.value, bool):
-            raise child.error(f"must be text, got {child.value!r}.", fix="write a plain text value.")
+            shown = "nothing" if child.value is None else repr(child.value)
+            raise child.error(f"must be text, got {shown}.", fix="write a plain text value.")
         return str(child.value)
 
     def boolean(self, key: str, default: bool) -> bool:
@@ -159,6 +258,15 @@ class Section:
         return None if child is None else Section(child, allowed)
 
 
+def _raise(error: Exception):
+    raise error
+
+
+def _short_int(value: int) -> str:
+    text = str(value)
+    return text if len(text) <= 20 else f"a {len(text)}-digit integer"
+
+
 # ----------------------------------------------------------------------------- typed config
 
 
@@ -171,6 +279,8 @@ class DataSet:
     time_s: tuple[float, ...]
     neck_ratio: tuple[float, ...]
     label: str
+    material: str | None = None      # the '# material:' header's first word, if any
+    state: str | None = None         # the '# state:' header's first word, if any
 
 
 @dataclass(frozen=True)
@@ -185,21 +295,22 @@ class ParameterBox:
 
 @dataclass(frozen=True)
 class CalibrationSettings:
-    """The filter's settings (bayesian-filter.md)."""
+    """The filter's settings (bayesian-filter.md); defaults from KEYS."""
 
     data: tuple[DataSet, ...]
     boxes: dict[str, tuple[ParameterBox, ...]]   # formulation -> parameter boxes
-    num_samples: int = 50
-    max_iterations: int = 10
-    ess_target: float = 0.3
-    tol: float = 0.01
-    sigma_tol: float = 1e-4
-    sigma_start: float = 0.7
-    seed: int = 0
-    max_components: int = 1
-    covariance_type: str = "full"
-    inside_box: bool = True
-    skip_zero_time: bool = True
+    num_samples: int = default("calibration.num_samples")
+    max_iterations: int = default("calibration.max_iterations")
+    ess_target: float = default("calibration.ess_target")
+    tol: float = default("calibration.tol")
+    sigma_tol: float = default("calibration.sigma_tol")
+    sigma_start: float = default("calibration.sigma_start")
+    seed: int = default("calibration.seed")
+    max_components: int = default("calibration.max_components")
+    covariance_type: str = default("calibration.covariance_type")
+    inside_box: bool = default("calibration.inside_box")
+    skip_zero_time: bool = default("calibration.skip_zero_time")
+    missing_data: tuple[str, ...] = ()           # data files that were absent (load_config(need_data=False))
 
     def parameters(self, formulation: str) -> tuple[ParameterBox, ...]:
         """The boxes for a formulation."""
@@ -224,12 +335,14 @@ class Config:
     timeout_s: float
     calibration: CalibrationSettings | None = None
     raw: dict = field(default_factory=dict, compare=False)
+    materials_file: Path | None = None               # a user's materials file, None for data/materials.yaml
+    custom_material: bool = False                    # an inline material block or a user's materials file
 
     def values_for(self, formulation: str | None = None) -> dict[str, float]:
         """δc and C1 for a formulation: the config's, else (reference) the paper's Table 4/5."""
         formulation = formulation or self.formulation
         values = dict(self.parameter_values.get(formulation, {}))
-        if len(values) < 2 and formulation == "reference":
+        if len(values) < 2 and formulation == "reference" and not self.custom_material:
             published = materials.published(self.material, self.state, self.radius)
             if published is not None:
                 values.setdefault("fluidity", float(published["fluidity"]))
@@ -238,8 +351,9 @@ class Config:
         if missing:
             block = "parameters" if formulation == self.formulation else f"parameters.{formulation}"
             raise ConfigError(f"gives no {', '.join(missing)} for the {formulation} formulation.", path=self.path,
-                              field=block, fix=f"add {block}: {{separation_distance: M, fluidity: 1/(Pa s)}}, "
-                              "or pass --fluidity and --separation-distance.")
+                              field=block, fix=f"add {block}: {{separation_distance: M, fluidity: 1/(Pa s)}} "
+                              "(simulate also takes --fluidity and --separation-distance; a batch table, columns "
+                              "of those names).")
         return values
 
     def pair(self, **overrides) -> PairParameters:
@@ -263,26 +377,55 @@ class Config:
         return self.values_for()["separation_distance"]
 
 
-TOP_KEYS = {"material", "state", "radius", "formulation", "fluid_limit", "parameters", "t_end",
-            "output_interval", "contact", "engine", "calibration", "description"}
+TOP_KEYS = _keys_under("")
 
 
-def load_config(path: str | Path) -> Config:
-    """Load and validate a configuration file."""
-    path = Path(path).resolve()
-    root = Section(load_yaml(path), TOP_KEYS)
-    material_node = root.get("material")
-    if material_node is None:
+def _material(root: Section, path: Path, materials_file: Path | None) -> tuple[str, dict[str, float], Path | None]:
+    """(name, {surface_tension, compliance, ...}, materials file) from `material:`, `materials:` or --materials."""
+    node = root.get("material")
+    file_node = root.get("materials")
+    if materials_file is None and file_node is not None:
+        text = root.string("materials")
+        materials_file = (path.parent / text).resolve()
+        if not materials_file.is_file():
+            raise file_node.error(f"the materials file {materials_file} does not exist.",
+                                  fix="give its path relative to the config, or pass --materials FILE.")
+    if node is None:
         raise ConfigError("is missing.", path=path, field="material",
-                          fix=f"name a material of data/materials.yaml ({', '.join(materials.material_names())}).")
-    name = str(material_node.value)
-    if name not in materials.material_names():
-        raise material_node.error(f"unknown material '{name}'.",
-                                  fix=f"use one of {', '.join(materials.material_names())} or add it to "
-                                      "data/materials.yaml.")
-    state = root.string("state", "virgin")
+                          fix=f"name a material ({', '.join(materials.material_names(materials_file))}) or give an "
+                              "inline block {name, surface_tension, compliance}, each {value, unit, source}.")
+    if isinstance(node.value, dict):
+        name_node = node.value.get("name")
+        name = str(name_node.value) if name_node is not None and name_node.value is not None else "custom"
+        return name, materials.parse_material(node), None
+    if not isinstance(node.value, str) or not node.value:
+        raise node.error(f"must name a material or be an inline block, got {node.value!r}.",
+                         fix=f"use one of {', '.join(materials.material_names(materials_file))}.")
+    names = materials.material_names(materials_file)
+    if node.value not in names:
+        where = str(materials_file) if materials_file else "data/materials.yaml"
+        raise node.error(f"unknown material '{node.value}' (not in {where}).",
+                         fix=f"use one of {', '.join(names)}, or give your own with --materials FILE, "
+                             "'materials: FILE' or an inline 'material:' block.")
+    return node.value, materials.material(node.value, materials_file), materials_file
+
+
+def load_config(path: str | Path, *, materials_file: str | Path | None = None, need_data: bool = True) -> Config:
+    """Load and validate a configuration file.
+
+    materials_file (--materials) replaces the config's `materials:` file.  need_data=False (simulate, batch)
+    skips measured curves that do not exist instead of refusing the config; only `calibrate` needs them.
+    """
+    path = Path(path).resolve()
+    root = Section(load_yaml(path, fix="check the path; ready configs are in configs/ (sinterflow.paths.CONFIGS_DIR)."),
+                   TOP_KEYS, prefix="")
+    user_file = None if materials_file is None else Path(materials_file).resolve()
+    if user_file is not None and not user_file.is_file():
+        raise ConfigError("the materials file does not exist.", path=user_file, field="--materials",
+                          fix="give the path of a YAML file laid out like data/materials.yaml.")
+    name, material_values, used_file = _material(root, path, user_file)
+    state = root.read("state")
     system = materials.system_defaults()
-    material_values = materials.material(name)
     contact = root.section("contact", set(SYSTEM_KEYS) | set(MATERIAL_KEYS))
     if contact is not None:
         for key, unit in SYSTEM_KEYS.items():
@@ -297,43 +440,54 @@ def load_config(path: str | Path) -> Config:
         if system["timestep_fraction"] > 0.1:
             raise contact.get("timestep_fraction").error("must be at most 0.1 (dt <= tc/10) to resolve "
                                                          "collisions.", fix="use 0.02 (tc/50).")
-    formulation = root.choice("formulation", "consistent", FORMULATIONS)
-    fluid_limit = root.choice("fluid_limit", "reference", FLUID_LIMITS)
+    formulation = root.read("formulation")
+    fluid_limit = root.read("fluid_limit")
     calibration = None
-    cal_node = root.section("calibration", {"data", "parameters", "num_samples", "max_iterations",
-                                            "ess_target", "tol", "sigma_tol", "sigma_start", "seed",
-                                            "max_components", "covariance_type", "inside_box",
-                                            "skip_zero_time"})
+    cal_node = root.section("calibration", _keys_under("calibration"))
     if cal_node is not None:
-        calibration = _calibration(cal_node, path)
-    radius = root.number("radius", None, positive=True, unit="m")
-    if radius is None and calibration is not None:
+        calibration = _calibration(cal_node, path, need_data=need_data)
+    radius = root.read("radius")
+    if radius is None and calibration is not None and calibration.data:
         radius = calibration.data[0].radius
     if radius is None:
         raise ConfigError("is missing.", path=path, field="radius", fix="give the particle radius in m, "
                           "e.g. radius: 32.1e-6.")
-    if radius > 1e-2:
-        raise root.get("radius").error(f"{radius} m is not a powder particle radius.",
-                                       fix="give the radius in metres, e.g. 32.1e-6 for 32.1 µm.")
     values = _parameter_values(root, formulation)
-    t_end = root.number("t_end", 20.0, positive=True, unit="s")
-    output_interval = root.number("output_interval", 1.0 / 6.0, positive=True, unit="s")
+    for f, block in values.items():
+        if block.get("separation_distance", 0.0) >= radius:
+            where = root.get("parameters")
+            raise (where or root.node).error(
+                f"separation_distance δc = {block['separation_distance']:g} m ({f}) is not smaller than the radius "
+                f"R = {radius:g} m; δc is a distance at the contact, a small fraction of R.",
+                fix="give δc < R (calibrated values are 1e-8 to 1e-6 m for 30 µm particles).")
+    if calibration is not None:
+        smallest = min([radius] + [d.radius for d in calibration.data])
+        for f, boxes in calibration.boxes.items():
+            for box in boxes:
+                if box.name == "separation_distance" and box.param_max >= smallest:
+                    raise cal_node.node.error(
+                        f"the {f} box of separation_distance reaches {box.param_max:g} m, not below the smallest "
+                        f"radius {smallest:g} m; δc must stay smaller than R.",
+                        fix=f"lower param_max of calibration.parameters ({f}) separation_distance below {smallest:g}.")
+    t_end = root.read("t_end")
+    output_interval = root.read("output_interval")
     if output_interval > t_end:
         raise root.get("output_interval").error(f"({output_interval} s) is longer than t_end ({t_end} s).",
-                                                    fix="shorten output_interval or lengthen t_end.")
-    engine = root.section("engine", {"timeout_s"})
-    timeout_s = engine.number("timeout_s", 600.0, positive=True, unit="s") if engine else 600.0
+                                                fix="shorten output_interval or lengthen t_end.")
+    engine = root.section("engine", _keys_under("engine"))
+    timeout_s = engine.read("timeout_s") if engine else default("engine.timeout_s")
     return Config(path=path, material=name, state=state, radius=radius, formulation=formulation,
                   fluid_limit=fluid_limit, parameter_values=values,
                   t_end=t_end, output_interval=output_interval, system=system,
                   material_values=material_values, timeout_s=timeout_s, calibration=calibration,
-                  raw=yaml.safe_load(path.read_text()))
+                  raw=root.node.plain(), materials_file=used_file,
+                  custom_material=used_file is not None or isinstance(root.get("material").value, dict))
 
 
 def _values(sec: Section) -> dict[str, float]:
     out = {}
-    for key, unit in (("fluidity", "1/(Pa s)"), ("separation_distance", "m")):
-        value = sec.number(key, None, positive=True, unit=unit)
+    for key in CALIBRATED_PARAMETERS:
+        value = sec.read(_BY_NAME[f"parameters.{key}"])
         if value is not None:
             out[key] = value
     return out
@@ -359,8 +513,9 @@ def _boxes(node: Node) -> tuple[ParameterBox, ...]:
     boxes = []
     for name in params.node.value:
         box = Section(params.get(name), {"param_min", "param_max", "log_scale"})
-        lo = box.number("param_min", None, positive=True)
-        hi = box.number("param_max", None, positive=True)
+        unit = PARAMETER_UNITS[name]
+        lo = box.number("param_min", None, positive=True, unit=unit)
+        hi = box.number("param_max", None, positive=True, unit=unit)
         if lo is None or hi is None:
             raise box.node.error("needs both param_min and param_max.",
                                  fix="give {param_min: LOW, param_max: HIGH} in SI units.")
@@ -373,20 +528,31 @@ def _boxes(node: Node) -> tuple[ParameterBox, ...]:
     return tuple(boxes)
 
 
-def _calibration(sec: Section, config_path: Path) -> CalibrationSettings:
+def _calibration(sec: Section, config_path: Path, *, need_data: bool = True) -> CalibrationSettings:
     data_node = sec.get("data")
     if data_node is None or not isinstance(data_node.value, list) or not data_node.value:
         raise (data_node or sec.node).error("needs a list of measured curves.",
                                             fix="write data: [{file: PATH, radius: M}].")
-    data = []
+    data, missing = [], []
     for item in data_node.value:
         entry = Section(item, {"file", "radius", "label"})
         file_node = entry.get("file")
         if file_node is None:
             raise item.error("has no 'file'.", fix="give the measured curve's CSV path.")
-        file_path = (config_path.parent / str(file_node.value)).resolve()
-        radius = entry.number("radius", None, positive=True, unit="m")
+        file_path = (config_path.parent / entry.string("file")).resolve()
+        radius = entry.read(_BY_NAME["radius"]) if entry.get("radius") is not None else None
+        if not need_data and not file_path.is_file():
+            missing.append(str(file_path))
+            continue
         data.append(read_curve(file_path, radius=radius, node=file_node, label=entry.string("label")))
+    labels = [d.label for d in data]
+    for label in labels:
+        if labels.count(label) > 1:
+            raise data_node.error(f"two measured curves share the label '{label}'.",
+                                  fix="give each entry its own 'label:'.")
+        if any(ch in label for ch in ",\n\r\"") or not label.strip():
+            raise data_node.error(f"the label {label!r} is empty or holds a comma, quote or line break.",
+                                  fix="give the entry a plain 'label:' (letters, digits, _ - . and spaces).")
     params_node = sec.get("parameters")
     if params_node is None:
         raise sec.node.error("needs 'parameters' with their boxes.",
@@ -402,48 +568,109 @@ def _calibration(sec: Section, config_path: Path) -> CalibrationSettings:
                 boxes[f] = _boxes(per.get(f))
     else:
         boxes = {f: _boxes(params_node) for f in FORMULATIONS}
-    ess = sec.number("ess_target", 0.3, positive=True)
-    if ess >= 1.0:
-        raise sec.get("ess_target").error("must lie in (0, 1).", fix="use 0.3 (GrainLearning's usual value).")
-    return CalibrationSettings(
-        data=tuple(data), boxes=boxes,
-        num_samples=sec.integer("num_samples", 50, minimum=2),
-        max_iterations=sec.integer("max_iterations", 10, minimum=1),
-        ess_target=ess,
-        tol=sec.number("tol", 0.01, positive=True),
-        sigma_tol=sec.number("sigma_tol", 1e-4, positive=True),
-        sigma_start=sec.number("sigma_start", 0.7, positive=True),
-        seed=sec.integer("seed", 0, minimum=0),
-        max_components=sec.integer("max_components", 1, minimum=1),
-        covariance_type=sec.choice("covariance_type", "full", ("full", "tied", "diag", "spherical")),
-        inside_box=sec.boolean("inside_box", True),
-        skip_zero_time=sec.boolean("skip_zero_time", True),
-    )
+    settings = {name: sec.read(name) for name in _keys_under("calibration")
+                if _BY_NAME[f"calibration.{name}"].kind != "block"}
+    if settings["max_components"] > settings["num_samples"]:
+        raise sec.get("max_components").error(
+            f"({settings['max_components']}) exceeds num_samples ({settings['num_samples']}).",
+            fix="use fewer mixture components than samples (1 is usual).")
+    return CalibrationSettings(data=tuple(data), boxes=boxes, missing_data=tuple(missing), **settings)
+
+
+# ----------------------------------------------------------------------------- command-line values and run checks
+
+
+def check_option(name: str, value: float | None, option: str) -> None:
+    """Check a command-line value (e.g. --radius) against the bounds of its config key; ConfigError if outside."""
+    if value is None:
+        return
+    spec = _BY_NAME[name]
+    unit = f" {spec.unit}" if spec.unit and spec.unit != "1" else ""
+    if not math.isfinite(value):
+        raise ConfigError(f"must be a finite number{unit}, got {value}.", field=option,
+                          fix=f"give {option} a plain SI number{unit}.")
+    if spec.low is None and spec.high is None and not value > 0:
+        raise ConfigError(f"must be positive, got {value}.", field=option, fix=f"give {option} > 0 in SI units.")
+
+    def fail(message: str, fix: str) -> None:
+        raise ConfigError(message, field=option, fix=f"{fix[0].lower()}{fix[1:]}".replace("give a value",
+                                                                                          f"give {option}"))
+    spec.check(value, fail)
+
+
+def check_run(params: PairParameters, t_end: float, output_interval: float, *, where: str = "",
+              path: Path | None = None, line: int | None = None) -> None:
+    """Refuse, before any engine run, a pair or time grid that LIGGGHTS cannot run or that gives nonsense."""
+    prefix = f"{where}: " if where else ""
+    _BY_NAME["radius"].check(params.radius, lambda m, f: _raise(ConfigError(
+        prefix + "radius " + m, path=path, line=line, field="radius", fix=f)))
+    if params.separation_distance >= params.radius:
+        raise ConfigError(f"{prefix}separation_distance δc = {params.separation_distance:g} m is not smaller than "
+                          f"the radius R = {params.radius:g} m; δc is a distance at the contact, a small fraction "
+                          "of R.", path=path, line=line, field="separation_distance",
+                          fix="give δc < R (calibrated values are 1e-8 to 1e-6 m for 30 µm particles).")
+    _BY_NAME["t_end"].check(t_end, lambda m, f: _raise(ConfigError(prefix + "t_end " + m, path=path, field="t_end",
+                                                                   fix=f + " (simulate and batch take --t-end)")))
+    step = params.timestep_fraction * params.collision_time
+    if output_interval < step:
+        raise ConfigError(f"{prefix}output_interval ({output_interval:g} s) is shorter than the time step "
+                          f"Δt = {params.timestep_fraction:g}·tc = {step:.3g} s: outputs finer than a step carry no "
+                          "information and only multiply the steps.", path=path, field="output_interval",
+                          fix=f"use output_interval >= {step:.3g} s.")
+    steps = t_end / step
+    if steps > MAX_ENGINE_STEPS:
+        raise ConfigError(f"{prefix}t_end = {t_end:g} s needs {steps:.3g} engine steps of Δt = {step:.3g} s, more "
+                          f"than {MAX_ENGINE_STEPS:.0e} (hours of engine time).", path=path, field="t_end",
+                          fix=f"shorten t_end below {MAX_ENGINE_STEPS * step:.3g} s.")
+
+
+# ----------------------------------------------------------------------------- measured curves
+
+
+def _header_value(text: str, key: str) -> str | None:
+    """The first word after 'key:' on a '#' header line, or None."""
+    if f"{key}:" not in text:
+        return None
+    rest = text.split(f"{key}:", 1)[1].split()
+    return rest[0] if rest else None
 
 
 def read_curve(path: Path, *, radius: float | None = None, node: Node | None = None,
                label: str | None = None) -> DataSet:
     """Read a measured a/R(t) CSV (columns time_s, a_over_R; '#' header with particle_radius_R_m)."""
-    def fail(message: str, fix: str, line: int | None = None) -> ConfigError:
-        return ConfigError(message, path=path, line=line, field="a_over_R" if "a/R" in message else None, fix=fix)
+    path = Path(path)
+
+    def fail(message: str, fix: str, line: int | None = None, field_name: str | None = None) -> ConfigError:
+        name = field_name or ("a_over_R" if "a/R" in message else None)
+        return ConfigError(message, path=path, line=line, field=name, fix=fix)
 
     if not path.is_file():
         where = node.error if node is not None else (lambda m, fix=None: ConfigError(m, path=path, fix=fix))
         raise where(f"the data file {path} does not exist.", fix="check the path (it is relative to the "
                     "config file); the shipped measured curves are in data/neck_growth/ (see its INDEX.md).")
-    header_radius = None
-    times, ratios = [], []
+    header_radius = header_material = header_state = None
+    times: list[float] = []
+    ratios: list[float] = []
     header_seen = False
-    for number, line in enumerate(path.read_text().splitlines(), start=1):
+    for number, line in enumerate(read_text(path, "data file").splitlines(), start=1):
         text = line.strip()
         if not text:
             continue
         if text.startswith("#"):
-            if "particle_radius_R_m:" in text:
+            word = _header_value(text, "particle_radius_R_m")
+            if word is not None:
                 try:
-                    header_radius = float(text.split("particle_radius_R_m:")[1].split()[0])
-                except (ValueError, IndexError):
-                    pass
+                    header_radius = float(word)
+                except ValueError:
+                    raise fail(f"the header particle_radius_R_m {word!r} is not a number.",
+                               "write '# particle_radius_R_m: 3.21e-5' (metres).", number,
+                               "particle_radius_R_m") from None
+                _BY_NAME["radius"].check(header_radius, lambda m, f, n=number: _raise(fail(
+                    "particle_radius_R_m " + m, f"write the radius in metres; {f}", n, "particle_radius_R_m")))
+            if text.lstrip("# ").startswith("material:"):
+                header_material = _header_value(text, "material")
+            if text.lstrip("# ").startswith("state:"):
+                header_state = _header_value(text, "state")
             continue
         cells = [c.strip() for c in text.split(",")]
         if not header_seen:
@@ -455,13 +682,19 @@ def read_curve(path: Path, *, radius: float | None = None, node: Node | None = N
         try:
             t, y = float(cells[0]), float(cells[1])
         except (ValueError, IndexError):
-            raise fail(f"is not two numbers: {text!r}.",
+            raise fail(f"is not two numbers: {text[:80]!r}.",
                        "each row is 'time_s,a_over_R' with plain numbers.", number) from None
         if not (math.isfinite(t) and math.isfinite(y)):
             raise fail("holds a non-finite value.", "remove or correct it.", number)
+        if t < 0:
+            raise fail(f"time {t} s is negative.", "times start at 0 s (the first contact).", number, "time_s")
         if y < 0:
             raise fail(f"a/R = {y} is negative.", "a neck ratio is >= 0; correct the value.",
                        number)
+        if y > MAX_DATA_NECK_RATIO:
+            raise fail(f"a/R = {y} lies far above full coalescence (2^(1/3) = {FULL_COALESCENCE_NECK_RATIO:.3f}; "
+                       f"at most {MAX_DATA_NECK_RATIO:.3f} is accepted).",
+                       "give the neck radius over the particle radius a/R (not a/D, not percent).", number)
         if times and t <= times[-1]:
             raise fail(f"time {t} s does not increase (previous {times[-1]} s); times must be "
                        "strictly increasing.", "sort the rows by time and remove duplicates.", number)
@@ -474,4 +707,4 @@ def read_curve(path: Path, *, radius: float | None = None, node: Node | None = N
         raise fail("gives no particle radius.", "add radius: M to its entry in the config, or a "
                    "'# particle_radius_R_m: ...' header line.")
     return DataSet(path=path, radius=chosen, time_s=tuple(times), neck_ratio=tuple(ratios),
-                   label=label or path.stem)
+                   label=label or path.stem, material=header_material, state=header_state)

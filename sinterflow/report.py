@@ -179,12 +179,13 @@ def frenkel_rows(c: Campaign) -> list[dict]:
                    "radius_um": curve["radius_m"] * MICRO, "paper_viscosity_Pa_s": fit["paper_viscosity_Pa_s"]}
             for method, fits in by.items():
                 short = "ls" if method == "least_squares" else "maxov"
-                for model in ("original", "modified", "modified_printed"):
-                    row[f"eta_{model}_{short}_Pa_s"] = fits[model]["viscosity"]
-                    row[f"rmse_{model}_{short}"] = fits[model]["rmse"]
+                for model in ("original", "modified", "modified_rescaled"):
+                    if model in fits:
+                        row[f"eta_{model}_{short}_Pa_s"] = fits[model]["viscosity"]
+                        row[f"rmse_{model}_{short}"] = fits[model]["rmse"]
             row["eta_modified_ls_diff_percent"] = _pct(row.get("eta_modified_ls_Pa_s"), row["paper_viscosity_Pa_s"])
-            row["eta_modified_printed_ls_diff_percent"] = _pct(row.get("eta_modified_printed_ls_Pa_s"),
-                                                               row["paper_viscosity_Pa_s"])
+            row["eta_modified_rescaled_ls_diff_percent"] = _pct(row.get("eta_modified_rescaled_ls_Pa_s"),
+                                                                row["paper_viscosity_Pa_s"])
             cal = c.calibrations.get((name, "consistent"))
             if cal is not None:
                 row["consistent_equivalent_viscosity_Pa_s"] = 3.0 / (16.0 * cal["parameters"]["fluidity"]["mean"])
@@ -206,14 +207,14 @@ def frenkel_rows_without_data(c: Campaign) -> list[dict]:
         row = {"config": name, "material": cfg.material, "state": cfg.state,
                "curve": f"{name}: DEM curve with the paper's values (no data)", "radius_um": radius * MICRO,
                "paper_viscosity_Pa_s": materials.frenkel_viscosity(cfg.material, cfg.state)}
-        for model in ("original", "modified"):
-            fit = analytic.fit_frenkel_viscosity(t[:end], y[:end], radius, gamma, model=model)
-            row[f"eta_{model}_ls_Pa_s"] = fit["viscosity"]
-            row[f"rmse_{model}_ls"] = fit["rmse"]
-        row["eta_modified_printed_ls_Pa_s"] = row["eta_modified_ls_Pa_s"] * 2.0 / 3.0
+        for key, model, form in (("original", "original", "published"), ("modified", "modified", "published"),
+                                 ("modified_rescaled", "modified", "rescaled")):
+            fit = analytic.fit_frenkel_viscosity(t[:end], y[:end], radius, gamma, model=model, form=form)
+            row[f"eta_{key}_ls_Pa_s"] = fit["viscosity"]
+            row[f"rmse_{key}_ls"] = fit["rmse"]
         row["eta_modified_ls_diff_percent"] = _pct(row["eta_modified_ls_Pa_s"], row["paper_viscosity_Pa_s"])
-        row["eta_modified_printed_ls_diff_percent"] = _pct(row["eta_modified_printed_ls_Pa_s"],
-                                                           row["paper_viscosity_Pa_s"])
+        row["eta_modified_rescaled_ls_diff_percent"] = _pct(row["eta_modified_rescaled_ls_Pa_s"],
+                                                            row["paper_viscosity_Pa_s"])
         rows.append(row)
     return rows
 
@@ -431,8 +432,8 @@ def _paragraph(c: Campaign, name: str, params: list[dict], times: list[dict], fr
     if fr is not None:
         text = (f" Frenkel fits (least squares): original η = {_fmt(fr.get('eta_original_ls_Pa_s'))} Pa s (RMSE "
                 f"{_fmt(fr.get('rmse_original_ls'))}), modified η = {_fmt(fr.get('eta_modified_ls_Pa_s'))} Pa s "
-                f"(RMSE {_fmt(fr.get('rmse_modified_ls'))}; {_fmt(fr.get('eta_modified_printed_ls_Pa_s'))} Pa s "
-                "with the rate as printed in the specification, which is 2/3 of Frenkel's at early times)")
+                f"(RMSE {_fmt(fr.get('rmse_modified_ls'))}; the rescaled modified Frenkel model, whose early-time "
+                f"limit is Frenkel's law, needs {_fmt(fr.get('eta_modified_rescaled_ls_Pa_s'))} Pa s)")
         if fr.get("paper_viscosity_Pa_s"):
             text += f"; the paper gives {fr['paper_viscosity_Pa_s']:.4g} Pa s"
         parts.append(text + ".")
@@ -454,6 +455,31 @@ def _paragraph(c: Campaign, name: str, params: list[dict], times: list[dict], fr
         parts.append(" Only a spline-interpolated first-aged curve exists (its dip at 16.3–17.0 s is an artefact "
                      "of the source), so this calibration fits a smoothed curve, not measurements.")
     return "".join(parts) + "\n"
+
+
+def _stress_paragraph(c: Campaign) -> str:
+    """What eq. 19 gives along a simulated curve: the t = 0 artefact and the fall with the growing neck."""
+    for name, sim in sorted(c.simulations.items()):
+        path = sim["dir"] / "curve.csv"
+        if not path.is_file():
+            continue
+        rows = [ln.split(",") for ln in path.read_text().splitlines() if ln and not ln.startswith("#")]
+        if "sintering_stress_Pa" not in rows[0] or len(rows) < 4:
+            continue
+        it, ia, isg = (rows[0].index(k) for k in ("time_s", "a_over_R", "sintering_stress_Pa"))
+        t, a, s = (np.array([float(r[i]) for r in rows[1:]]) for i in (it, ia, isg))
+        falling = bool(np.all(np.diff(s[1:]) <= 1e-9 * s[1]))
+        return ("## Sintering stress (eq. 19)\n\n"
+                f"σt = 2Rγ/a² depends on the neck radius alone. Along the `{name}` curve it is {s[0]:.3g} Pa in the "
+                f"t = 0 row, {s[1]:.3g} Pa at the first output (t = {t[1]:.3g} s) and {s[-1]:.3g} Pa at the end "
+                f"(a/R = {a[-1]:.3f}). The t = 0 row is an artefact: the engine starts the pair from a small "
+                "numerical overlap, whose neck is far smaller than the JKR neck that the first collision times "
+                "establish, and eq. 19 diverges as a → 0. From then on eq. 19 "
+                + ("only falls" if falling else "falls overall") + " as the neck grows (∝ 1/a²). That conflicts "
+                "with the paper's narrative of Fig. 17, in which the sintering stress increases with time and "
+                "peaks at the maximum contact radius: eq. 19 as printed cannot give that; Fig. 17 here plots "
+                "eq. 19 as defined.\n")
+    return ""
 
 
 def _frenkel_sentence(frenkel: list[dict], name: str) -> str:
@@ -500,10 +526,10 @@ def build_report(root: str | Path) -> Path:
     md_frenkel = write_table(frenkel, [
         ("curve", "curve"), ("radius_um", "R [µm]"), ("eta_original_ls_Pa_s", "η Frenkel [Pa s]"),
         ("rmse_original_ls", "RMSE"), ("eta_modified_ls_Pa_s", "η modified [Pa s]"), ("rmse_modified_ls", "RMSE"),
-        ("eta_modified_printed_ls_Pa_s", "η modified, printed rate [Pa s]"),
+        ("eta_modified_rescaled_ls_Pa_s", "η rescaled modified (x3/2) [Pa s]"),
         ("eta_original_maxov_Pa_s", "η Frenkel, max overlap"), ("eta_modified_maxov_Pa_s", "η modified, max overlap"),
         ("paper_viscosity_Pa_s", "paper η [Pa s]"), ("eta_modified_ls_diff_percent", "Δ modified [%]"),
-        ("eta_modified_printed_ls_diff_percent", "Δ printed [%]"),
+        ("eta_modified_rescaled_ls_diff_percent", "Δ rescaled [%]"),
         ("consistent_equivalent_viscosity_Pa_s", "DEM 3/(16 C1) [Pa s]"), ("material", "material"),
         ("state", "state")], tables / "frenkel", units_note=units)
     md_preds = write_table(preds, [("curve", "curve"), ("radius_um", "R [µm]"), ("points", "points"),
@@ -556,12 +582,15 @@ def build_report(root: str | Path) -> Path:
               "switch happens at a known neck ratio); a/R = 1 is interpolated; full merging is the first output at "
               "which δp reaches the fluid limit (to 1e-6), so it is resolved to the output interval.\n", md_times,
               "## Frenkel viscosities\n", md_frenkel,
-              "\nThe modified Frenkel model is fitted with its rate corrected so that it reduces to Frenkel's law at "
-              "early times; the rate as printed in the specification gives viscosities 2/3 as large (same curves).\n"]
+              "\n'Modified Frenkel' is the published model (Pokluda, Bellehumeur and Vlachopoulos 1997) with the rate "
+              "the specification prints; at early times it grows as (γt/(ηR))^(1/2), 2/3 of Frenkel's (a/R)². The "
+              "'rescaled modified Frenkel' model multiplies that rate by 3/2 so that it reduces to Frenkel's law at "
+              "early times; it gives the same curves at 3/2 of the viscosity.\n"]
     if preds:
         lines += ["## Predictive check: PA12 virgin curves from their radius alone\n",
                   "Calibrated on Exp91D only; every other measured PA12 virgin curve is predicted at the posterior "
                   "mean with its own radius (RMSE over its t > 0 points).\n", md_preds]
+    lines.append(_stress_paragraph(c))
     lines.append("## Figures\n")
     lines += [f"![{caption}](figures/{file})\n" for file, caption in figure_files]
     if timings:

@@ -174,23 +174,24 @@ def test_frenkel_law():
 
 @pytest.mark.parametrize("radius", [30e-6, 60e-6])
 @pytest.mark.parametrize("viscosity", [93.0, 3355.0, 23000.0])
-def test_modified_frenkel_reduces_to_frenkel_at_small_times(radius, viscosity):
-    # time at which the original law gives a/R = 0.05 and 0.005
-    for neck, tolerance in ((0.05, 1e-2), (0.005, 1e-4)):
+def test_modified_frenkel_small_time_limits(radius, viscosity):
+    # the published model (the default) is low by (2/3)^(1/2) against Frenkel at early times (module docstring);
+    # the rescaled model reduces to Frenkel's law.  Times at which the original law gives a/R = 0.05 and 0.005;
+    # the relative O(θ²) correction is ~θ²/3 ≈ 8e-4 at 0.05 and 8e-6 at 0.005.
+    for neck, tolerance in ((0.05, 1e-3), (0.005, 1e-5)):
         t = neck**2 * 2 * viscosity * radius / (3 * SURFACE_TENSION)
-        ratio = (modified_frenkel_neck_ratio(t, radius, SURFACE_TENSION, viscosity)
-                 / frenkel_neck_ratio(t, radius, SURFACE_TENSION, viscosity))
-        assert ratio == pytest.approx(1.0, abs=tolerance)
-    # the printed rate does not: it is low by (2/3)^(1/2) at early times (module docstring)
-    t = 0.005**2 * 2 * viscosity * radius / (3 * SURFACE_TENSION)
-    printed = modified_frenkel_neck_ratio(t, radius, SURFACE_TENSION, viscosity, form="printed")
-    assert printed / 0.005 == pytest.approx(math.sqrt(2 / 3), rel=1e-4)
+        frenkel = frenkel_neck_ratio(t, radius, SURFACE_TENSION, viscosity)
+        rescaled = modified_frenkel_neck_ratio(t, radius, SURFACE_TENSION, viscosity, form="rescaled")
+        published = modified_frenkel_neck_ratio(t, radius, SURFACE_TENSION, viscosity)
+        assert rescaled / frenkel == pytest.approx(1.0, abs=tolerance)
+        assert published / frenkel == pytest.approx(math.sqrt(2 / 3), abs=tolerance)
+        assert published == modified_frenkel_neck_ratio(t, radius, SURFACE_TENSION, viscosity, form="published")
 
 
 def test_modified_frenkel_long_times_and_shape():
     radius, viscosity = 30e-6, 93.0
     time_scale = radius * viscosity / SURFACE_TENSION  # τ = t / time_scale
-    t = time_scale * np.array([5.0, 1.0, 0.0, 20.0, 1e-9, 40.0, 1e4, 1e9, 2.0])  # unsorted on purpose
+    t = time_scale * np.array([5.0, 1.0, 0.0, 30.0, 1e-9, 60.0, 1e4, 1e9, 2.0])  # unsorted on purpose
     neck = modified_frenkel_neck_ratio(t, radius, SURFACE_TENSION, viscosity)
     assert neck.shape == t.shape
     assert neck[2] == 0.0
@@ -206,10 +207,10 @@ def test_modified_frenkel_long_times_and_shape():
     # 2-D input keeps its shape; a scalar gives a float
     assert modified_frenkel_neck_ratio(t.reshape(3, 3), radius, SURFACE_TENSION, viscosity).shape == (3, 3)
     assert isinstance(modified_frenkel_neck_ratio(time_scale, radius, SURFACE_TENSION, viscosity), float)
-    # the printed form is the corrected one at 2/3 of the viscosity
+    # the published form is the rescaled one at 3/2 of the viscosity
     np.testing.assert_allclose(
-        modified_frenkel_neck_ratio(t, radius, SURFACE_TENSION, viscosity, form="printed"),
-        modified_frenkel_neck_ratio(t, radius, SURFACE_TENSION, 1.5 * viscosity), rtol=1e-9)
+        modified_frenkel_neck_ratio(t, radius, SURFACE_TENSION, viscosity),
+        modified_frenkel_neck_ratio(t, radius, SURFACE_TENSION, 1.5 * viscosity, form="rescaled"), rtol=1e-9)
 
 
 def test_modified_frenkel_ode_agrees_with_quadrature_inverse():
@@ -224,9 +225,11 @@ def test_modified_frenkel_ode_agrees_with_quadrature_inverse():
     assert modified_frenkel_time_to(0.0, radius, SURFACE_TENSION, viscosity) == 0.0
 
 
-def test_modified_frenkel_angle_satisfies_the_rate_equation():
-    # finite-difference check of dθ/dt = (3/2)(γ/(R0 η)) 2^(-5/3) cos θ sin θ (2 − cos θ)^(1/3)
+@pytest.mark.parametrize("form, factor", [("published", 1.0), ("rescaled", 1.5)])
+def test_modified_frenkel_angle_satisfies_the_rate_equation(form, factor):
+    # finite-difference check of dθ/dt = factor (γ/(R0 η)) 2^(-5/3) cos θ sin θ (2 − cos θ)^(1/3)
     #                                      / ((1 − cos θ)(1 + cos θ)^(1/3)), recovering θ from a/R0
+    # (factor 1: the published rate of spec §6; 3/2: the rescaled variant)
     radius, viscosity = 30e-6, 93.0
     from scipy.optimize import brentq
 
@@ -238,11 +241,11 @@ def test_modified_frenkel_angle_satisfies_the_rate_equation():
 
     for t in (1e-3, 1e-2, 5e-2, 1e-1):
         h = 1e-5 * t
-        thetas = [angle_of(modified_frenkel_neck_ratio(x, radius, SURFACE_TENSION, viscosity))
+        thetas = [angle_of(modified_frenkel_neck_ratio(x, radius, SURFACE_TENSION, viscosity, form))
                   for x in (t - h, t, t + h)]
         numeric_rate = (thetas[2] - thetas[0]) / (2 * h)
         c, s = math.cos(thetas[1]), math.sin(thetas[1])
-        rate = (1.5 * SURFACE_TENSION / (radius * viscosity) * 2 ** (-5 / 3) * c * s * (2 - c) ** (1 / 3)
+        rate = (factor * SURFACE_TENSION / (radius * viscosity) * 2 ** (-5 / 3) * c * s * (2 - c) ** (1 / 3)
                 / ((1 - c) * (1 + c) ** (1 / 3)))
         assert numeric_rate == pytest.approx(rate, rel=1e-6)
 
@@ -253,19 +256,23 @@ def test_modified_frenkel_angle_satisfies_the_rate_equation():
 
 
 @pytest.mark.parametrize("method", ["least_squares", "max_overlap"])
-@pytest.mark.parametrize("model", ["original", "modified"])
+@pytest.mark.parametrize("model, form", [("original", "published"), ("modified", "published"),
+                                         ("modified", "rescaled")])
 @pytest.mark.parametrize("radius", [30e-6, 60e-6])
 @pytest.mark.parametrize("viscosity", [93.0, 3355.0, 23000.0])
-def test_fit_recovers_viscosity_of_synthetic_curves(viscosity, radius, model, method):
+def test_fit_recovers_viscosity_of_synthetic_curves(viscosity, radius, model, form, method):
     # sample the curve up to the time at which the original law reaches a/R = 1.3
     t_end = 1.3**2 * 2 * viscosity * radius / (3 * SURFACE_TENSION)
     time = np.linspace(0.0, t_end, 40)
-    law = frenkel_neck_ratio if model == "original" else modified_frenkel_neck_ratio
-    neck = law(time, radius, SURFACE_TENSION, viscosity)
+    if model == "original":
+        neck = frenkel_neck_ratio(time, radius, SURFACE_TENSION, viscosity)
+    else:
+        neck = modified_frenkel_neck_ratio(time, radius, SURFACE_TENSION, viscosity, form)
     neck[0] = 0.02  # a JKR neck at t = 0 that no Frenkel law has: must be ignored
-    fit = fit_frenkel_viscosity(time, neck, radius, SURFACE_TENSION, model=model, method=method)
-    assert fit["viscosity"] == pytest.approx(viscosity, rel=1e-2)
-    assert fit["rmse"] < 1e-6
+    fit = fit_frenkel_viscosity(time, neck, radius, SURFACE_TENSION, model=model, method=method, form=form)
+    # noise-free data: the 1-D search stops at 1e-10 in ln η, the max-overlap inversion is exact
+    assert fit["viscosity"] == pytest.approx(viscosity, rel=1e-6)
+    assert fit["rmse"] < 1e-7  # the ODE solution itself is accurate to ~1e-8 in a/R
     assert fit["model"] == model and fit["method"] == method
     assert fit["points_used"] == (39 if method == "least_squares" else 1)
 
@@ -316,3 +323,15 @@ def test_fit_max_overlap_rules():
         fit_frenkel_viscosity([1.0], [0.1], radius, SURFACE_TENSION, model="hopper")
     with pytest.raises(ValueError, match="method"):
         fit_frenkel_viscosity([1.0], [0.1], radius, SURFACE_TENSION, method="best")
+
+
+def test_neck_ratio_rmse_skips_the_zero_time_points():
+    from sinterflow.physics.analytic import neck_ratio_rmse
+
+    data_t, data_y = [0.0, 1.0, 2.0], [0.5, 0.3, 0.6]
+    model_t, model_y = [0.0, 2.0], [0.0, 0.4]          # interpolated: 0.2 at t = 1, 0.4 at t = 2
+    assert neck_ratio_rmse(data_t, data_y, model_t, model_y) == pytest.approx(math.sqrt((0.01 + 0.04) / 2), rel=1e-12)
+    assert neck_ratio_rmse(data_t, data_y, model_t, model_y, skip_zero_time=False) == pytest.approx(
+        math.sqrt((0.25 + 0.01 + 0.04) / 3), rel=1e-12)
+    with pytest.raises(ValueError, match="t > 0"):
+        neck_ratio_rmse([0.0], [0.1], model_t, model_y)

@@ -121,23 +121,26 @@ def test_unknown_key_deep_in_calibration(run_cli, tmp_path):
 def test_zero_or_negative_radius_in_config(run_cli, tmp_path, value):
     text = BASE.replace("radius: 32.1e-6", f"radius: {value}")
     config = write(tmp_path, text)
-    assert_clear_error(simulate(run_cli, config, tmp_path), "must be positive", path=config, line=3,
+    assert_clear_error(simulate(run_cli, config, tmp_path), "lies outside [1e-07, 0.001] m", path=config, line=3,
                        field="radius")
 
 
 @pytest.mark.parametrize("value", ["0", "-3.2e-5", "-1"])
 def test_zero_or_negative_radius_option(run_cli, tmp_path, value):
     config = write(tmp_path, BASE)
-    err = assert_clear_error(simulate(run_cli, config, tmp_path, f"--radius={value}"), "must be positive",
+    err = assert_clear_error(simulate(run_cli, config, tmp_path, f"--radius={value}"), "lies outside",
                              field="--radius")
-    assert "--radius > 0" in err
+    assert "give --radius in [1e-07, 0.001] m" in err
     assert not (tmp_path / "out").exists()
 
 
-@pytest.mark.parametrize("option", ["--fluidity", "--separation-distance", "--t-end", "--timeout"])
-def test_non_positive_numeric_options(run_cli, tmp_path, option):
+@pytest.mark.parametrize("option, needle", [("--fluidity", "must be positive"),
+                                            ("--separation-distance", "must be positive"),
+                                            ("--t-end", "lies outside (0, 3600] s"),
+                                            ("--timeout", "lies outside (0, 1e+06] s")])
+def test_non_positive_numeric_options(run_cli, tmp_path, option, needle):
     config = write(tmp_path, BASE)
-    assert_clear_error(simulate(run_cli, config, tmp_path, f"{option}=0"), "must be positive", field=option)
+    assert_clear_error(simulate(run_cli, config, tmp_path, f"{option}=0"), needle, field=option)
 
 
 def test_exponent_without_dot_is_a_number(run_cli, tmp_path):
@@ -189,19 +192,35 @@ def test_unknown_material(run_cli, tmp_path):
 
 
 def test_shipped_config_copied_elsewhere_misses_its_data_file(run_cli, tmp_path):
-    """configs/pa12_virgin.yaml copied to tmp_path: its relative data path no longer resolves."""
+    """configs/pa12_virgin.yaml copied to tmp_path: its relative data path no longer resolves; calibrate says so
+    before any engine run (an engine that does not exist is never looked for)."""
     config = write(tmp_path, VIRGIN, "copied.yaml")
     relative = re.search(r"- file: (\S+)", VIRGIN).group(1)
     resolved = (tmp_path / relative).resolve()
-    err = assert_clear_error(simulate(run_cli, config, tmp_path), "does not exist", "relative to the config",
-                             path=config, line=DATA_LINE, field="calibration.data[0].file")
+    env = {**os.environ, "SINTERFLOW_LIGGGHTS": str(tmp_path / "no-engine")}
+    err = assert_clear_error(run_cli("calibrate", config, "--output", tmp_path / "cal", env=env), "does not exist",
+                             "relative to the config", path=config, line=DATA_LINE, field="calibration.data[0].file")
     assert str(resolved) in err
+    assert not (tmp_path / "cal").exists()
+
+
+@pytest.mark.engine
+def test_simulate_and_batch_ignore_missing_calibration_data(run_cli, tmp_path, engine):
+    """Only calibrate needs the measured curves: a shipped config copied elsewhere simulates as in the checkout."""
+    config = write(tmp_path, VIRGIN.replace("t_end: 20.0", "t_end: 1.0"), "copied.yaml")
+    result = simulate(run_cli, config, tmp_path)
+    assert result.returncode == 0, result.stderr
+    assert (tmp_path / "out" / "curve.csv").is_file()
+    table = write(tmp_path, "fluidity,separation_distance\n2.7e-5,6.5e-7\n", "table.csv")
+    result = run_cli("batch", config, table, "--output", tmp_path / "batch")
+    assert result.returncode == 0, result.stderr
+    assert (tmp_path / "batch" / "curves.csv").is_file()
 
 
 def test_wrong_relative_data_path(run_cli, tmp_path):
     config = calibration_config(tmp_path, "../measured/typo.csv", curve=None)
-    err = assert_clear_error(simulate(run_cli, config, tmp_path), "does not exist", path=config, line=DATA_LINE,
-                             field="calibration.data[0].file")
+    err = assert_clear_error(run_cli("calibrate", config, "--output", tmp_path / "cal"), "does not exist",
+                             path=config, line=DATA_LINE, field="calibration.data[0].file")
     assert str((tmp_path / "../measured/typo.csv").resolve()) in err
 
 

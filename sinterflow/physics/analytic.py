@@ -39,16 +39,19 @@ over both particles, with strain rate ε̇ = −(1/R) d(R cos θ)/dt = 2 sin θ 
 So the printed form is self-consistent, but its small-angle limit is NOT the original Frenkel law: for θ → 0,
 θ dθ/dt → γ / (2 η R0), so (a/R0)² ≈ θ² = γ t / (η R0), which is 2/3 of Frenkel's 3 γ t / (2 η R0) (a/R0 low
 by a factor (2/3)^(1/2) ≈ 0.816 at early times). The factor 3/2 of Frenkel's law corresponds to a dissipation
-2/3 of the one above. A "modified Frenkel" model is meant to be Frenkel's law at early times plus the
-volume-conserving geometry at late times, so this module implements by default the corrected rate
+2/3 of the one above.
+
+sinterflow calls the printed, published form (P) "modified Frenkel" (``form="published"``, the default): it
+is the model the specification and the paper cite.  Because its early-time limit is not Frenkel's law, a
+second, distinctly named variant is kept beside it, the "rescaled modified Frenkel" (``form="rescaled"``):
 
     dθ/dt = (3/2) · (P)
           = (γ / (R0 η)) 3 · 2^(-8/3) cos θ sin θ (2 − cos θ)^(1/3) / ((1 − cos θ)(1 + cos θ)^(1/3))
 
-whose small-angle limit is exactly θ² = 3 γ t / (2 η R0). The printed rate stays available as
-``form="printed"``. The two differ only by the time scale: printed(t, η) = corrected(t, 3η/2), so a viscosity
-fitted with the printed form is 2/3 of the one fitted with the corrected form. (Pokluda et al. 1997 itself
-was not available to check against; the check above is against the model's own geometry and energy balance.)
+whose small-angle limit is exactly θ² = 3 γ t / (2 η R0).  The two differ only by the time scale:
+published(t, η) = rescaled(t, 3η/2), so a viscosity fitted with the rescaled form is 3/2 of the one fitted
+with the published form.  (Pokluda et al. 1997 itself was not available to check against; the check above is
+against the model's own geometry and energy balance.)
 
 Reported neck ratio: a/R0 = sin θ · R(θ)/R0, the neck radius over the ORIGINAL particle radius, because
 measured curves (and the DEM's a/R = sqrt(δ/R)) divide by the fixed initial radius, and only then does the
@@ -73,6 +76,8 @@ __all__ = [
     "jkr_neck_ratio",
     "modified_frenkel_neck_ratio",
     "modified_frenkel_time_to",
+    "neck_ratio_rmse",
+    "MODIFIED_FRENKEL_NAMES",
     "three_stage_neck_ratio",
     "three_stage_regime",
     "three_stage_time_to",
@@ -90,9 +95,11 @@ MAX_OVERLAP_FRACTION = 0.95
 # Stage-2 prefactor of the paper's eq. (7): (a1/R)^7 = _VISCOELASTIC_PREFACTOR (δc/R)² (2 C1 γ t / R).
 _VISCOELASTIC_PREFACTOR = 63.0 * math.pi**3 / 16.0
 
-ModifiedFrenkelForm = Literal["corrected", "printed"]
-# Multiplier on the printed rate (P) of the module docstring; "corrected" reduces to Frenkel's law.
-_MODIFIED_FRENKEL_RATE_FACTOR = {"corrected": 1.5, "printed": 1.0}
+ModifiedFrenkelForm = Literal["published", "rescaled"]
+# Multiplier on the published rate (P) of the module docstring; "rescaled" reduces to Frenkel's law.
+_MODIFIED_FRENKEL_RATE_FACTOR = {"published": 1.0, "rescaled": 1.5}
+MODIFIED_FRENKEL_NAMES = {"published": "modified Frenkel", "rescaled": "rescaled modified Frenkel (x3/2)"}
+"""Display names of the two forms (tables, figures, report)."""
 
 # Below this neck angle [rad] the small-angle solution replaces the ODE (relative error ~ θ⁴ ≈ 1e-12).
 _SMALL_ANGLE = 1.0e-3
@@ -246,8 +253,8 @@ def _modified_frenkel_angle(dimensionless_time: np.ndarray, rate_factor: float) 
 
 
 def modified_frenkel_neck_ratio(t: ArrayLike, radius: float, surface_tension: float, viscosity: float,
-                                form: ModifiedFrenkelForm = "corrected") -> float | np.ndarray:
-    """Modified Frenkel (Pokluda 1997) neck ratio a/R0 [-] at times t ≥ 0 [s]; see the module docstring."""
+                                form: ModifiedFrenkelForm = "published") -> float | np.ndarray:
+    """Modified Frenkel (Pokluda 1997, or its x3/2 rescaled form) neck ratio a/R0 [-] at times t ≥ 0 [s]."""
     time = np.asarray(t, dtype=float)
     tau = surface_tension * time / (radius * viscosity)
     angle = _modified_frenkel_angle(tau, _MODIFIED_FRENKEL_RATE_FACTOR[form])
@@ -255,7 +262,7 @@ def modified_frenkel_neck_ratio(t: ArrayLike, radius: float, surface_tension: fl
 
 
 def modified_frenkel_time_to(neck_ratio: float, radius: float, surface_tension: float, viscosity: float,
-                             form: ModifiedFrenkelForm = "corrected") -> float:
+                             form: ModifiedFrenkelForm = "published") -> float:
     """Time [s] at which the modified Frenkel model reaches a/R0 = neck_ratio (inf at or above 2^(1/3))."""
     from scipy.integrate import quad
     from scipy.optimize import brentq
@@ -275,7 +282,8 @@ def modified_frenkel_time_to(neck_ratio: float, radius: float, surface_tension: 
 
 def fit_frenkel_viscosity(time_s: ArrayLike, neck_ratio: ArrayLike, radius: float, surface_tension: float,
                           model: Literal["original", "modified"] = "original",
-                          method: Literal["least_squares", "max_overlap"] = "least_squares") -> dict:
+                          method: Literal["least_squares", "max_overlap"] = "least_squares",
+                          form: ModifiedFrenkelForm = "published") -> dict:
     """Fit the viscosity η [Pa s] of a Frenkel model to a measured a/R(t) curve (spec §6).
 
     Only points with t > 0 are used (both models give a/R = 0 at t = 0, the data hold the JKR neck there).
@@ -313,7 +321,7 @@ def fit_frenkel_viscosity(time_s: ArrayLike, neck_ratio: ArrayLike, radius: floa
             return np.asarray(frenkel_neck_ratio(time, radius, surface_tension, viscosity))
     else:
         def curve(viscosity: float) -> np.ndarray:
-            return np.asarray(modified_frenkel_neck_ratio(time, radius, surface_tension, viscosity))
+            return np.asarray(modified_frenkel_neck_ratio(time, radius, surface_tension, viscosity, form))
 
     if method == "max_overlap":
         if model == "original":
@@ -329,7 +337,7 @@ def fit_frenkel_viscosity(time_s: ArrayLike, neck_ratio: ArrayLike, radius: floa
             viscosity = 1.5 * surface_tension * match_time / (radius * match_ratio**2)
         else:
             # the model time scales with η: t(a/R; η) = η · t(a/R; 1 Pa s)
-            viscosity = match_time / modified_frenkel_time_to(match_ratio, radius, surface_tension, 1.0)
+            viscosity = match_time / modified_frenkel_time_to(match_ratio, radius, surface_tension, 1.0, form)
         points_used = 1
     else:
         def sum_of_squares(log_viscosity: float) -> float:
@@ -346,6 +354,22 @@ def fit_frenkel_viscosity(time_s: ArrayLike, neck_ratio: ArrayLike, radius: floa
         viscosity = math.exp(log_viscosity)
         points_used = int(time.size)
 
-    rmse = float(np.sqrt(np.mean((curve(viscosity) - measured) ** 2)))
+    rmse = neck_ratio_rmse(time, measured, time, curve(viscosity))
     return {"viscosity": float(viscosity), "rmse": rmse, "model": model, "method": method,
-            "points_used": points_used}
+            "form": form if model == "modified" else None, "points_used": points_used}
+
+
+def neck_ratio_rmse(data_time: ArrayLike, data_neck_ratio: ArrayLike, model_time: ArrayLike,
+                    model_neck_ratio: ArrayLike, *, skip_zero_time: bool = True) -> float:
+    """Root-mean-square a/R difference [-] at the measured points with t > 0 (all points if not skip_zero_time).
+
+    The model curve is interpolated linearly at the measured times.  The t = 0 points are left out by
+    default: they hold the JKR neck of the measurement's first frame, which no model is fitted to.
+    """
+    t = np.asarray(data_time, dtype=float).ravel()
+    y = np.asarray(data_neck_ratio, dtype=float).ravel()
+    keep = t > 0.0 if skip_zero_time else np.ones(t.shape, dtype=bool)
+    if not keep.any():
+        raise ValueError("no measured point with t > 0 to compare with")
+    predicted = np.interp(t[keep], np.asarray(model_time, dtype=float), np.asarray(model_neck_ratio, dtype=float))
+    return float(np.sqrt(np.mean((predicted - y[keep]) ** 2)))

@@ -6,9 +6,11 @@ state: aged1
 radius: 33.7e-6                  # m
 formulation: consistent
 parameters:
+  # posterior mean of `sinterflow calibrate configs/pa12_aged1.yaml --formulation consistent`
+  # (RMSE 0.0330 in a/R; data/shipped_calibrations.yaml holds its provenance)
   consistent:
-    separation_distance: 6.2e-7  # m
-    fluidity: 1.33e-5            # 1/(Pa s)
+    separation_distance: 6.143e-7  # m
+    fluidity: 1.328e-5             # 1/(Pa s)
 t_end: 20.0                      # s
 output_interval: 0.16666666666666666  # s
 calibration:

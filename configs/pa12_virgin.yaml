@@ -5,9 +5,11 @@ state: virgin
 radius: 32.1e-6                  # m
 formulation: consistent          # calibrate/simulate --formulation reference for the paper's parameterisation
 parameters:                      # values used by `sinterflow simulate` (posterior means of a calibration)
+  # posterior mean of `sinterflow calibrate configs/pa12_virgin.yaml --formulation consistent`
+  # (RMSE 0.0304 in a/R; data/shipped_calibrations.yaml holds its provenance)
   consistent:
-    separation_distance: 6.5e-7  # m
-    fluidity: 2.7e-5             # 1/(Pa s)
+    separation_distance: 5.960e-7  # m
+    fluidity: 2.720e-5             # 1/(Pa s)
   # reference: the paper's Table 4 values (delta_c = 0.28 µm, C1 = 2.42) unless given here
 t_end: 20.0                      # s
 output_interval: 0.16666666666666666  # s

@@ -12,9 +12,11 @@ contact:
   stiffness_per_radius: 1000.0   # N/m^2 (k1 = 1000 R)
   plasticity_depth: 1.089        # phi_f [-] (0.9 * 1.1^2)
 parameters:
+  # posterior mean of `sinterflow calibrate configs/ps_r30.yaml --formulation consistent`
+  # (RMSE 0.0503 in a/R; data/shipped_calibrations.yaml holds its provenance)
   consistent:
-    separation_distance: 1.1e-5  # m
-    fluidity: 7.6e-5            # 1/(Pa s)
+    separation_distance: 4.256e-8  # m
+    fluidity: 8.670e-4             # 1/(Pa s)
 t_end: 1.1                       # s
 output_interval: 0.005           # s
 calibration:

@@ -1,5 +1,5 @@
 # Polystyrene, R = 60 µm (Hejmady et al. series; a non-isothermal, laser-heated pair).
-# PS sinters within ~0.1 s, so the numerical stiffness is raised 100-fold (tc ~ 0.17 ms at R = 30 µm)
+# PS sinters within ~0.1 s, so the numerical stiffness is raised 100-fold (tc ~ 0.34 ms at R = 60 µm)
 # to keep the collision time far below the sintering time; the quasi-static law does not depend on it.
 description: PS virgin, R = 60 µm
 material: PS
@@ -12,9 +12,11 @@ contact:
   stiffness_per_radius: 1000.0   # N/m^2 (k1 = 1000 R)
   plasticity_depth: 1.089        # phi_f [-] (0.9 * 1.1^2)
 parameters:
+  # posterior mean of `sinterflow calibrate configs/ps_r60.yaml --formulation consistent`
+  # (RMSE 0.0515 in a/R; data/shipped_calibrations.yaml holds its provenance)
   consistent:
-    separation_distance: 1.6e-5  # m
-    fluidity: 1.77e-4            # 1/(Pa s)
+    separation_distance: 7.391e-7  # m
+    fluidity: 7.317e-4             # 1/(Pa s)
 t_end: 1.1                       # s
 output_interval: 0.005           # s
 calibration:

@@ -136,9 +136,7 @@ def parameter_rows(c: Campaign) -> list[dict]:
 def _rmse_of_simulation(sim: dict, cal: dict) -> float | None:
     t, y = _read_csv_curve(sim["dir"] / "curve.csv")
     data = read_curve(Path(cal["data"][0]["file"]), radius=cal["data"][0]["radius_m"])
-    td, yd = np.asarray(data.time_s), np.asarray(data.neck_ratio)
-    keep = td > 0
-    return float(np.sqrt(np.mean((np.interp(td[keep], t, y) - yd[keep]) ** 2)))
+    return analytic.neck_ratio_rmse(data.time_s, data.neck_ratio, t, y)
 
 
 def time_rows(c: Campaign) -> list[dict]:

@@ -29,6 +29,7 @@ from sinterflow.errors import ConfigError, EngineError
 from sinterflow.executors import LocalExecutor, run_chunk
 from sinterflow.fileio import atomic_write_text as atomic_write
 from sinterflow.fileio import write_json
+from sinterflow.physics.analytic import neck_ratio_rmse
 
 SCHEMA = 1
 PARAMETER_UNITS = {"separation_distance": "m", "fluidity": "1/(Pa s)"}
@@ -404,9 +405,9 @@ class Calibration:
                  "# units: time_s [s], a_over_R [1]; parameters: "
                  + ", ".join(f"{n} = {mean[n]!r} {PARAMETER_UNITS[n]}" for n in self.names),
                  "dataset,time_s,a_over_R" if len(curves) > 1 else "time_s,a_over_R"]
-        for data, curve, t, y in zip(self.settings.data, curves, self.observations.times, self.observations.values):
-            predicted = np.interp(t, curve.time_s, curve.neck_ratio)
-            rmse[data.label] = float(np.sqrt(np.mean((predicted - y) ** 2)))
+        for data, curve in zip(self.settings.data, curves):
+            rmse[data.label] = neck_ratio_rmse(data.time_s, data.neck_ratio, curve.time_s, curve.neck_ratio,
+                                               skip_zero_time=self.settings.skip_zero_time)
             for ti, yi in zip(curve.time_s, curve.neck_ratio):
                 lines.append((f"{data.label}," if len(curves) > 1 else "") + f"{ti:.10g},{yi:.10g}")
         atomic_write(self.output_dir / "prediction.csv", "\n".join(lines) + "\n")

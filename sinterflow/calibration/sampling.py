@@ -13,34 +13,17 @@ from sklearn.mixture import BayesianGaussianMixture
 _JITTER = 1e-12
 
 
-def _first_primes(count: int) -> list[int]:
-    """The first `count` prime numbers."""
-    primes: list[int] = []
-    candidate = 2
-    while len(primes) < count:
-        if all(candidate % p for p in primes if p * p <= candidate):
-            primes.append(candidate)
-        candidate += 1
-    return primes
-
-
-def _radical_inverse(indices: np.ndarray, base: int) -> np.ndarray:
-    """Van der Corput radical inverse of non-negative integers in the given base."""
-    remaining = indices.astype(np.int64).copy()
-    result = np.zeros(remaining.shape, dtype=float)
-    scale = 1.0 / base
-    while np.any(remaining > 0):
-        result += scale * (remaining % base)
-        remaining //= base
-        scale /= base
-    return result
-
-
 def halton(num: int, dim: int) -> np.ndarray:
-    """Unscrambled Halton points in [0, 1)^dim, shape (num, dim), without the all-zeros first point."""
-    # Index 0 maps to the box corner in every base; starting at 1 keeps samples off it (spec §1).
-    indices = np.arange(1, num + 1)
-    return np.column_stack([_radical_inverse(indices, base) for base in _first_primes(dim)]).reshape(num, dim)
+    """Unscrambled Halton points in [0, 1)^dim, shape (num, dim), without the all-zeros first point.
+
+    scipy.stats.qmc.Halton (unscrambled) from index 1: index 0 maps to the box corner in every base, and
+    starting at 1 keeps samples off it (spec §1).  Deterministic: the same points for the same (num, dim).
+    """
+    from scipy.stats import qmc
+
+    engine = qmc.Halton(d=dim, scramble=False)
+    engine.fast_forward(1)
+    return engine.random(num)
 
 
 def to_box(unit: np.ndarray, lower: Sequence[float], upper: Sequence[float],

@@ -1,4 +1,9 @@
-"""Where sinterflow finds its shipped files and keeps its cache."""
+"""Where sinterflow finds its shipped files and keeps its cache.
+
+In a checkout the shipped files live at the repository's top level (templates/, data/, configs/); an installed
+wheel carries the same directories inside the package (sinterflow/templates, ...).  The package copy wins
+when it exists, so an installed sinterflow never reads files of whatever directory happens to sit beside it.
+"""
 
 from __future__ import annotations
 
@@ -7,9 +12,18 @@ from pathlib import Path
 
 PACKAGE_DIR = Path(__file__).resolve().parent
 PROJECT_DIR = PACKAGE_DIR.parent
-TEMPLATES_DIR = PROJECT_DIR / "templates"
-DATA_DIR = PROJECT_DIR / "data"
-CONFIGS_DIR = PROJECT_DIR / "configs"
+"""The checkout's root (only meaningful in a checkout: tests and `make paper` use it)."""
+
+
+def _shipped(name: str) -> Path:
+    """A shipped directory: inside the installed package, else at the checkout's top level."""
+    inside = PACKAGE_DIR / name
+    return inside if inside.is_dir() else PROJECT_DIR / name
+
+
+TEMPLATES_DIR = _shipped("templates")
+DATA_DIR = _shipped("data")
+CONFIGS_DIR = _shipped("configs")
 MODEL_SOURCES_DIR = PACKAGE_DIR / "engine" / "liggghts"
 
 

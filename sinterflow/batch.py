@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import math
 import time
 from pathlib import Path
 
@@ -11,6 +12,7 @@ from sinterflow.engine.profile import Engine, find_engine
 from sinterflow.errors import ConfigError
 from sinterflow.fileio import atomic_write_text, write_json
 from sinterflow.simulate import simulate_many
+from sinterflow.yamlnodes import read_text
 
 TABLE_COLUMNS = ("fluidity", "separation_distance", "radius")
 
@@ -21,11 +23,15 @@ def read_parameter_table(path: Path) -> list[dict[str, float]]:
     if not path.is_file():
         raise ConfigError("the parameter table does not exist.", path=path, fix="give a CSV with a header line "
                           "naming fluidity, separation_distance and/or radius.")
-    with open(path, newline="") as handle:
-        rows = [r for r in csv.reader(line for line in handle if not line.lstrip().startswith("#")) if r]
+    text = read_text(path, "parameter table")
+    rows = [r for r in csv.reader(line for line in text.splitlines() if not line.lstrip().startswith("#")) if r]
     if not rows:
         raise ConfigError("the parameter table is empty.", path=path, fix="add a header line and rows.")
     header = [h.strip() for h in rows[0]]
+    twice = sorted({h for h in header if header.count(h) > 1})
+    if twice:
+        raise ConfigError(f"the column {twice[0]} appears twice.", path=path, line=1, field=twice[0],
+                          fix="keep one column per parameter.")
     unknown = [h for h in header if h not in TABLE_COLUMNS]
     if unknown:
         raise ConfigError(f"unknown column(s) {', '.join(unknown)}.", path=path, line=1, field=unknown[0],
@@ -42,9 +48,9 @@ def read_parameter_table(path: Path) -> list[dict[str, float]]:
             except ValueError:
                 raise ConfigError(f"'{text.strip()}' is not a number.", path=path, line=number, field=name,
                                   fix="write plain SI numbers, e.g. 2.7e-5.") from None
-            if not value > 0:
-                raise ConfigError(f"must be positive, got {value}.", path=path, line=number, field=name,
-                                  fix="give a value > 0 in SI units.")
+            if not (value > 0 and math.isfinite(value)):
+                raise ConfigError(f"must be positive and finite, got {value}.", path=path, line=number,
+                                  field=name, fix="give a value > 0 in SI units.")
             entry[name] = value
         table.append(entry)
     if not table:

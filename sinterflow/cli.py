@@ -332,9 +332,10 @@ def fit_frenkel(data, radius, material, surface_tension, config_path, method, ou
     for item in fits:
         click.echo(f"{item['label']} (R = {item['radius_m'] * 1e6:.4g} µm, {item['method']}):")
         for name, fit in item["fits"].items():
-            click.echo(f"  {name:18s} η = {fit['viscosity']:10.4g} Pa s   RMSE {fit['rmse']:.4f}")
+            label = fit.get("name", name)
+            click.echo(f"  {label:34s} η = {fit['viscosity']:10.4g} Pa s   RMSE {fit['rmse']:.4f}")
     if paper is not None:
-        click.echo(f"  paper              η = {paper:10.4g} Pa s")
+        click.echo(f"  {'paper':34s} η = {paper:10.4g} Pa s")
     if output is not None:
         from sinterflow.fileio import write_json
 

@@ -65,7 +65,9 @@ class Key:
         return f"{opening}{low}, {high}{closing}"
 
     def check(self, value: float, fail) -> None:
-        """Raise fail(message, fix) when value lies outside the bounds."""
+        """Raise fail(message, fix) when value is not finite or lies outside the bounds."""
+        if not math.isfinite(value):
+            fail(f"must be finite, got {value}.", f"give a finite value{' in ' + self.unit if self.unit else ''}.")
         below = self.low is not None and (value <= self.low if self.low_open else value < self.low)
         above = self.high is not None and (value >= self.high if self.high_open else value > self.high)
         if below or above:
@@ -587,8 +589,8 @@ def check_option(name: str, value: float | None, option: str) -> None:
     spec = _BY_NAME[name]
     unit = f" {spec.unit}" if spec.unit and spec.unit != "1" else ""
     if not math.isfinite(value):
-        raise ConfigError(f"must be a finite number{unit}, got {value}.", field=option,
-                          fix=f"give {option} a plain SI number{unit}.")
+        raise ConfigError(f"must be a finite number{unit and ' in' + unit}, got {value}.", field=option,
+                          fix=f"give {option} a plain SI number{unit and ' in' + unit}.")
     if spec.low is None and spec.high is None and not value > 0:
         raise ConfigError(f"must be positive, got {value}.", field=option, fix=f"give {option} > 0 in SI units.")
 

@@ -22,6 +22,10 @@ _DISK_ERRORS = {
 }
 
 
+_UMASK = os.umask(0o022)
+os.umask(_UMASK)
+
+
 def output_error(path: Path, exc: OSError) -> OutputError:
     """An OutputError that names the file and the cause (full disk, read-only, permission)."""
     cause = _DISK_ERRORS.get(exc.errno or 0, exc.strerror or str(exc))
@@ -31,12 +35,27 @@ def output_error(path: Path, exc: OSError) -> OutputError:
 
 def atomic_write_text(path: str | Path, text: str) -> None:
     """Write text so that the file is either complete (fsynced, then renamed into place) or unchanged."""
+    atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def save_figure(fig, path: str | Path) -> None:
+    """Save a matplotlib figure (format from the suffix: png, pdf, svg) atomically: complete or absent."""
+    import io
+
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format=Path(path).suffix.lstrip(".") or "png")
+    atomic_write_bytes(path, buffer.getvalue())
+
+
+def atomic_write_bytes(path: str | Path, data: bytes) -> None:
+    """Write bytes so that the file is either complete (fsynced, then renamed into place) or unchanged."""
     path = Path(path)
     tmp = None
     try:
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-        with os.fdopen(fd, "w") as handle:
-            handle.write(text)
+        os.fchmod(fd, 0o666 & ~_UMASK)  # mkstemp creates 0600; a result file gets the usual permissions
+        with os.fdopen(fd, "wb") as handle:
+            handle.write(data)
             handle.flush()
             os.fsync(handle.fileno())
         os.replace(tmp, path)

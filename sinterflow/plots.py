@@ -10,6 +10,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from sinterflow.fileio import save_figure  # noqa: E402
+
 REGIME_COLOURS = {1: "#c7e9c0", 2: "#fdd0a2", 3: "#c6dbef"}
 REGIME_NAMES = {1: "1 adhesive (JKR)", 2: "2 visco-elastic", 3: "3 viscous"}
 
@@ -55,7 +57,7 @@ def plot_curve(curve, path: Path, *, times: dict | None = None, data=None) -> No
     ax.legend(unique.values(), unique.keys(), loc="lower right", fontsize=8)
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path)
+    save_figure(fig, path)
     plt.close(fig)
 
 
@@ -95,7 +97,7 @@ def plot_parameter_space(values, weights, names, lower, upper, log_scale, path: 
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3, which="both")
     fig.tight_layout()
-    fig.savefig(path)
+    save_figure(fig, path)
     plt.close(fig)
 
 
@@ -120,7 +122,7 @@ def plot_ensemble(curves: list[list[dict]], weights: np.ndarray, observations, p
         ax.legend(fontsize=8, loc="lower right")
     fig.suptitle(title, fontsize=9)
     fig.tight_layout()
-    fig.savefig(path)
+    save_figure(fig, path)
     plt.close(fig)
 
 
@@ -140,5 +142,5 @@ def plot_prediction(curves, datasets, path: Path, *, rmse: dict, title: str = ""
     ax.legend(fontsize=8, loc="lower right")
     ax.set_title(title, fontsize=9)
     fig.tight_layout()
-    fig.savefig(path)
+    save_figure(fig, path)
     plt.close(fig)

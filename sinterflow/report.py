@@ -17,6 +17,7 @@ import numpy as np
 from sinterflow import materials
 from sinterflow.config import load_config, read_curve
 from sinterflow.errors import ConfigError
+from sinterflow.fileio import save_figure
 from sinterflow.paths import CONFIGS_DIR
 from sinterflow.physics import analytic
 from sinterflow.plots import plt
@@ -266,7 +267,7 @@ def figure_material(c: Campaign, name: str, path: Path) -> None:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, loc="lower right")
     fig.tight_layout()
-    fig.savefig(path)
+    save_figure(fig, path)
     plt.close(fig)
 
 
@@ -305,7 +306,7 @@ def figure_ageing(c: Campaign, path: Path) -> None:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7, loc="lower right")
     fig.tight_layout()
-    fig.savefig(path)
+    save_figure(fig, path)
     plt.close(fig)
 
 
@@ -326,7 +327,7 @@ def figure_stress_rate(c: Campaign, path: Path) -> None:
         ax.grid(alpha=0.3, which="both")
         ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(path)
+    save_figure(fig, path)
     plt.close(fig)
 
 
@@ -358,7 +359,7 @@ def figure_simulated_material(c: Campaign, name: str, frenkel: list[dict], path:
     ax.set_title(f"{LABELS.get((cfg.material, cfg.state), name)}, R = {radius * MICRO:.3g} µm (no measured curve)",
                  fontsize=10)
     fig.tight_layout()
-    fig.savefig(path)
+    save_figure(fig, path)
     plt.close(fig)
 
 
@@ -381,7 +382,7 @@ def figure_simulations(c: Campaign, path: Path) -> None:
     ax.legend(fontsize=8, loc="lower right")
     ax.set_title("Materials without measured curves: paper's Table 4/5 values, reference formulation", fontsize=9)
     fig.tight_layout()
-    fig.savefig(path)
+    save_figure(fig, path)
     plt.close(fig)
 
 

@@ -454,3 +454,250 @@ def test_batch_engine_crash_names_its_run_directory(run_cli, fake_engine, tmp_pa
     assert_clear_error(result, "exited with code 7", "ERROR: batch went wrong",
                        f"The run directory is kept: {out / 'engine'}", one_line=False)
     assert (out / "engine" / "in.pairs").read_text().count("create_atoms") == 4
+
+
+# ----------------------------------------------------------------------------- hostile and out-of-range input
+# Every case is refused before any engine run: SINTERFLOW_LIGGGHTS points at nothing, so a case that got as far
+# as locating the engine would fail with a different message.
+
+
+def no_engine(tmp_path: Path) -> dict:
+    return {**os.environ, "SINTERFLOW_LIGGGHTS": str(tmp_path / "no-engine")}
+
+
+def base_with(old: str, new: str) -> str:
+    assert BASE.count(old) == 1, old
+    return BASE.replace(old, new)
+
+
+HOSTILE_CONFIGS = [
+    ("empty_value", base_with("radius: 32.1e-6", "radius:"), ("must be a number in m, got nothing",), "radius"),
+    ("huge_integer", base_with("radius: 32.1e-6", "radius: 1" + "0" * 400), ("401-digit integer",), "radius"),
+    ("tiny_radius", base_with("radius: 32.1e-6", "radius: 1e-300"), ("lies outside [1e-07, 0.001] m",), "radius"),
+    ("metre_radius", base_with("radius: 32.1e-6", "radius: 2.0"), ("lies outside [1e-07, 0.001] m",), "radius"),
+    ("subnanometre_radius", base_with("radius: 32.1e-6", "radius: 3e-10"), ("lies outside",), "radius"),
+    ("nan_radius", base_with("radius: 32.1e-6", "radius: .nan"), ("must be finite",), "radius"),
+    ("inf_radius", base_with("radius: 32.1e-6", "radius: 1e999"), ("must be finite",), "radius"),
+    ("unknown_tag", base_with("radius: 32.1e-6", "radius: !metres 32.1e-6"), ("YAML tag '!metres'",), "radius"),
+    ("python_tag", base_with("radius: 32.1e-6", "radius: !!python/object/apply:os.system [ls]"),
+     ("python/object/apply:os.system",), "radius"),
+    ("recursive_alias", base_with("radius: 32.1e-6", "radius: &r [*r]"), ("refers to itself",), "radius[0]"),
+    ("separation_above_radius", base_with("separation_distance: 6.5e-7", "separation_distance: 4.0e-5"),
+     ("not smaller than the radius",), "parameters"),
+    ("t_end_beyond_need", base_with("t_end: 1.0", "t_end: 86400"), ("lies outside (0, 3600] s", "one hour"),
+     "t_end"),
+    ("seed_beyond_32_bits", BASE + "calibration:\n  seed: 4294967296\n  data: [{file: c.csv, radius: 3e-5}]\n"
+     "  parameters: {fluidity: {param_min: 1e-6, param_max: 1e-4}}\n", ("at most 4294967295",), "calibration.seed"),
+]
+
+
+@pytest.mark.parametrize("name,text,needles,field", HOSTILE_CONFIGS, ids=[c[0] for c in HOSTILE_CONFIGS])
+def test_hostile_config_values(run_cli, tmp_path, name, text, needles, field):
+    config = write(tmp_path, text)
+    assert_clear_error(simulate(run_cli, config, tmp_path, env=no_engine(tmp_path)), *needles, path=config,
+                       field=field)
+    assert not (tmp_path / "out").exists()
+
+
+def test_output_interval_below_the_time_step(run_cli, tmp_path):
+    config = write(tmp_path, base_with("output_interval: 0.16666666666666666", "output_interval: 1.0e-6"))
+    err = assert_clear_error(simulate(run_cli, config, tmp_path, env=no_engine(tmp_path)),
+                             "shorter than the time step", field="output_interval")
+    assert "output_interval >= 3.6" in err  # Δt = tc/50 = 3.6e-5 s for this PA12 pair
+
+
+def test_engine_steps_are_bounded(run_cli, tmp_path):
+    # PS at R = 1 µm: tc ~ 6e-7 s; one hour would be ~3e11 steps
+    text = base_with("radius: 32.1e-6", "radius: 1.0e-6").replace("t_end: 1.0", "t_end: 3600") \
+        .replace("separation_distance: 6.5e-7", "separation_distance: 1.0e-8") \
+        .replace("output_interval: 0.16666666666666666", "output_interval: 1.0")
+    config = write(tmp_path, text)
+    assert_clear_error(simulate(run_cli, config, tmp_path, env=no_engine(tmp_path)), "engine steps", field="t_end")
+
+
+@pytest.mark.parametrize("option,value,needle", [
+    ("--radius", "inf", "must be a finite number in m"), ("--radius", "nan", "must be a finite number in m"),
+    ("--radius", "2", "lies outside [1e-07, 0.001] m"), ("--t-end", "inf", "must be a finite number in s"),
+    ("--t-end", "1e6", "lies outside (0, 3600] s"), ("--fluidity", "inf", "must be a finite number"),
+    ("--separation-distance", "1e-4", "not smaller than the radius"),
+])
+def test_hostile_options(run_cli, tmp_path, option, value, needle):
+    config = write(tmp_path, BASE)
+    assert_clear_error(simulate(run_cli, config, tmp_path, f"{option}={value}", env=no_engine(tmp_path)), needle)
+    assert not (tmp_path / "out").exists()
+
+
+def test_billion_laughs_fails_fast(run_cli, tmp_path):
+    """A ~300-byte config of nested aliases (each level 8x more) is refused in well under a second of work."""
+    lines = ['a: &a ["lol","lol","lol","lol","lol","lol","lol","lol"]']
+    for prev, level in zip("abcdefgh", "bcdefghi"):
+        lines.append(f"{level}: &{level} [" + ",".join([f"*{prev}"] * 8) + "]")
+    text = "\n".join(lines) + "\n"
+    assert len(text) < 320
+    config = write(tmp_path, text)
+    from sinterflow.config import load_config
+    from sinterflow.errors import ConfigError
+
+    started = time.perf_counter()
+    with pytest.raises(ConfigError, match="expands to more than 10000 values"):
+        load_config(config)
+    assert time.perf_counter() - started < 1.0
+    assert_clear_error(simulate(run_cli, config, tmp_path), "nested YAML aliases", path=config)
+
+
+def test_non_utf8_config_and_data_file(run_cli, tmp_path):
+    config = tmp_path / "latin1.yaml"
+    config.write_bytes(BASE.replace("state: virgin", "state: virgin  # \xb5m").encode("latin-1"))
+    assert_clear_error(simulate(run_cli, config, tmp_path), "not UTF-8", "0xb5", path=config, line=2)
+    bad = calibration_config(tmp_path, "data/latin1.csv", curve=None)
+    (tmp_path / "data").mkdir(exist_ok=True)
+    (tmp_path / "data" / "latin1.csv").write_bytes(b"# radius 30 \xb5m\ntime_s,a_over_R\n0,0.1\n1,0.3\n")
+    assert_clear_error(run_cli("calibrate", bad, "--output", tmp_path / "cal", env=no_engine(tmp_path)),
+                       "not UTF-8", path=tmp_path / "data" / "latin1.csv", line=1)
+
+
+@pytest.mark.parametrize("header,needle", [("nan", "must be finite"), ("inf", "must be finite"),
+                                           ("-3e-5", "lies outside"), ("30um", "is not a number")])
+def test_bad_radius_in_a_data_header(run_cli, tmp_path, header, needle):
+    curve = f"# particle_radius_R_m: {header}\ntime_s,a_over_R\n0,0.1\n1,0.3\n"
+    data = tmp_path / "curve.csv"
+    data.write_text(curve)
+    assert_clear_error(run_cli("fit-frenkel", data, "--material", "PA12"), needle, path=data, line=1,
+                       field="particle_radius_R_m")
+
+
+def test_neck_ratio_far_above_coalescence_in_a_data_file(run_cli, tmp_path):
+    config = calibration_config(tmp_path, "data/percent.csv", curve="time_s,a_over_R\n0,10\n1,30\n")
+    assert_clear_error(run_cli("calibrate", config, "--output", tmp_path / "cal", env=no_engine(tmp_path)),
+                       "far above full coalescence", "not percent", path=tmp_path / "data" / "percent.csv", line=2)
+
+
+def test_duplicate_batch_column(run_cli, tmp_path):
+    config = write(tmp_path, BASE)
+    table = write(tmp_path, "fluidity,separation_distance,fluidity\n2.7e-5,6.5e-7,3e-5\n", "table.csv")
+    assert_clear_error(run_cli("batch", config, table, "--output", tmp_path / "out", env=no_engine(tmp_path)),
+                       "appears twice", path=table, line=1, field="fluidity")
+
+
+def test_batch_row_beyond_the_physical_bounds(run_cli, tmp_path):
+    config = write(tmp_path, BASE)
+    table = write(tmp_path, "radius,separation_distance\n3e-5,6.5e-7\n3e-5,4e-5\n", "table.csv")
+    assert_clear_error(run_cli("batch", config, table, "--output", tmp_path / "out", env=no_engine(tmp_path)),
+                       "row 3", "not smaller than the radius")
+
+
+def test_output_path_that_is_a_file(run_cli, tmp_path, engine):
+    config = write(tmp_path, BASE)
+    target = tmp_path / "results.txt"
+    target.write_text("the user's own file\n")
+    result = run_cli("simulate", config, "--output", target)
+    assert_clear_error(result, "exists and is not a directory", str(target))
+    assert result.returncode == 5
+    assert target.read_text() == "the user's own file\n"
+
+
+def test_duplicate_or_unsafe_calibration_labels(run_cli, tmp_path):
+    text = VIRGIN.replace("      radius: 32.1e-6\n", "      radius: 32.1e-6\n      label: \"a,b\"\n", 1)
+    config = calibration_config(tmp_path, replace=None)
+    config.write_text(re.sub(r"(- file: )\S+", r"\1data/curve.csv", text, count=1))
+    assert_clear_error(run_cli("calibrate", config, "--output", tmp_path / "cal", env=no_engine(tmp_path)),
+                       "comma", field="calibration.data")
+
+
+# ----------------------------------------------------------------------------- a full or read-only disk
+
+_PATCHED_CLI = """\
+import errno, os, sys
+real_fsync = os.fsync
+def fsync(fd):
+    raise OSError(errno.{code}, os.strerror(errno.{code}))
+os.fsync = fsync
+from sinterflow.cli import main
+sys.argv = ["sinterflow", *sys.argv[1:]]
+main()
+"""
+
+
+@pytest.mark.engine
+@pytest.mark.parametrize("code,needle", [("ENOSPC", "the disk is full"), ("EROFS", "the file system is read-only")])
+def test_full_or_read_only_disk_at_the_os_boundary(tmp_path, engine, code, needle):
+    """os.fsync fails as a full (or read-only) disk makes it: one paragraph naming the file, no .tmp left."""
+    import subprocess
+
+    config = write(tmp_path, BASE)
+    out = tmp_path / "out"
+    result = subprocess.run([sys.executable, "-c", _PATCHED_CLI.format(code=code), "simulate", str(config),
+                             "--output", str(out)], capture_output=True, text=True, timeout=120)
+    err = assert_clear_error(result, needle, str(out), fix=True)
+    assert result.returncode == 5
+    assert not list(out.glob("*.tmp")) and not list(out.glob(".*.tmp"))
+    assert not (out / "curve.csv").exists() and not (out / "curve.png").exists()
+    assert "cannot write" in err
+
+
+@pytest.fixture
+def tiny_tmpfs(tmp_path):
+    """A 16 KiB tmpfs mounted for the test (needs root, as CI has), unmounted afterwards."""
+    import subprocess
+
+    if os.geteuid() != 0:
+        pytest.skip("mounting a tmpfs needs root; test_full_or_read_only_disk_at_the_os_boundary covers the path")
+    mount = tmp_path / "tiny"
+    mount.mkdir()
+    subprocess.run(["mount", "-t", "tmpfs", "-o", "size=16k", "tmpfs", str(mount)], check=True)
+    try:
+        yield mount
+    finally:
+        subprocess.run(["umount", "-l", str(mount)], check=False)
+
+
+@pytest.mark.engine
+def test_a_real_full_disk_is_named(run_cli, tmp_path, engine, tiny_tmpfs):
+    config = write(tmp_path, base_with("t_end: 1.0", "t_end: 20.0"))
+    out = tiny_tmpfs / "out"
+    result = run_cli("simulate", config, "--output", out)
+    assert_clear_error(result, "the disk is full", one_line=False)
+    assert "truncated" not in result.stderr
+    assert not (out / "curve.csv").exists() and not (out / "summary.json").exists()
+    assert not list(out.glob(".*.tmp"))
+
+
+@pytest.mark.engine
+def test_a_real_read_only_file_system_is_named(run_cli, tmp_path, engine, tiny_tmpfs):
+    import subprocess
+
+    (tiny_tmpfs / "out").mkdir()
+    subprocess.run(["mount", "-o", "remount,ro", str(tiny_tmpfs)], check=True)
+    config = write(tmp_path, BASE)
+    result = run_cli("simulate", config, "--output", tiny_tmpfs / "out")
+    assert_clear_error(result, "the file system is read-only", str(tiny_tmpfs / "out"))
+    assert result.returncode == 5
+
+
+# ----------------------------------------------------------------------------- fixes name options that exist
+
+
+def _options_of(run_cli, command: str) -> set[str]:
+    return set(re.findall(r"--[a-z][a-z-]+", run_cli(command, "--help").stdout))
+
+
+def test_fix_messages_name_only_options_the_command_has(run_cli, tmp_path):
+    config = write(tmp_path, BASE.replace("    separation_distance: 6.5e-7\n", ""))   # no δc: values_for fails
+    table = write(tmp_path, "fluidity\n2.7e-5\n", "table.csv")
+    cases = {
+        "simulate": [("simulate", config, "--output", tmp_path / "o1"),
+                     ("simulate", config, "--output", tmp_path / "o1", "--t-end", "1e9")],
+        "batch": [("batch", config, table, "--output", tmp_path / "o2"),
+                  ("batch", write(tmp_path, BASE), table, "--output", tmp_path / "o2", "--t-end", "-1")],
+        "fit-frenkel": [("fit-frenkel", write(tmp_path, "time_s,a_over_R\n0,0.1\n1,0.2\n", "c.csv"))],
+    }
+    for command, invocations in cases.items():
+        options = _options_of(run_cli, command)
+        for args in invocations:
+            result = run_cli(*args, env=no_engine(tmp_path))
+            err = assert_clear_error(result, fix=True)
+            named = set(re.findall(r"--[a-z][a-z-]+", err.split("Fix:", 1)[1]))
+            named -= {f"--{w}" for w in ("help",)}
+            # an option of another command may be named only together with that command's name
+            foreign = {o for o in named - options if not re.search(r"\b(simulate|batch|calibrate)\b.*" + o, err)}
+            assert not foreign, (command, foreign, err)

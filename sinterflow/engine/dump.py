@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -10,6 +11,23 @@ from sinterflow.errors import EngineError
 
 # Columns written per contact, in order (see the dump command of templates/pairs.in.j2).
 COLUMNS = ("id1", "id2", "plastic_overlap", "regime", "normal_force", "overlap")
+
+
+# Less free space than this on the run directory's file system means the engine ran out of disk.
+_FULL_DISK_BYTES = 1 << 20
+
+
+def _full_disk_error(path: Path) -> EngineError | None:
+    """An EngineError naming a full disk when the dump's file system has (almost) no space left, else None."""
+    try:
+        stat = os.statvfs(path.parent)
+    except OSError:
+        return None
+    free = stat.f_bavail * stat.f_frsize
+    if free >= _FULL_DISK_BYTES:
+        return None
+    return EngineError(f"The engine could not write its dump {path.name}: the disk is full ({free} bytes free).",
+                       run_dir=path.parent, fix="free space or choose an --output on another disk, then run again.")
 
 
 def read_local_dump(path: Path, num_pairs: int, num_outputs: int) -> dict[str, np.ndarray]:
@@ -27,10 +45,16 @@ def read_local_dump(path: Path, num_pairs: int, num_outputs: int) -> dict[str, n
         try:
             _parse_blocks(lines, steps, out, num_pairs, num_outputs)
         except (StopIteration, ValueError, IndexError) as exc:
+            full = _full_disk_error(path)
+            if full is not None:
+                raise full from None
             raise EngineError(f"The dump {path.name} is truncated or malformed in output block {len(steps)} "
                               f"({type(exc).__name__}: {exc or 'end of file'}).", run_dir=path.parent,
                               fix="read the engine log in that directory; the run may have been cut short.") from None
     if len(steps) < num_outputs:
+        full = _full_disk_error(path)
+        if full is not None:
+            raise full
         raise EngineError(f"The dump {path.name} holds {len(steps)} outputs, {num_outputs} were expected: the run "
                           "ended early.", run_dir=path.parent, fix="read the engine log in that directory.")
     out["step"] = np.asarray(steps[:num_outputs])

@@ -125,9 +125,12 @@ def test_summary_keys_and_consistency(virgin_run):
     assert float(rows[first_viscous - 1]["a_over_R"]) <= summary["neck_ratio_at_t_vis"]
     assert summary["neck_ratio_at_t_vis"] <= float(rows[first_viscous]["a_over_R"])
     params = summary["parameters"]
-    assert params["radius"] == 32.1e-6
-    assert params["fluidity"] == 2.7e-5
-    assert params["separation_distance"] == 6.5e-7
+    from sinterflow.config import load_config
+
+    shipped = load_config(VIRGIN)
+    assert params["radius"] == shipped.radius == 32.1e-6
+    assert params["fluidity"] == shipped.fluidity
+    assert params["separation_distance"] == shipped.separation_distance
     assert params["formulation"] == "consistent"
     steps = summary["t_end_s"] / summary["timestep_s"]
     assert summary["engine_steps"] == round(steps)
@@ -148,14 +151,41 @@ def test_curve_png(virgin_run):
     assert len(data) > 10_000
 
 
+def analytic_times(summary: dict) -> tuple[float, float]:
+    """(t at a/R = 1, t_vis) [s] of the three-stage law (eqs. 7, 8, 16) for a summary's parameters."""
+    from sinterflow.physics import analytic
+
+    p = summary["parameters"]
+    t1 = analytic.three_stage_time_to(1.0, p["radius"], p["compliance"], p["surface_tension"], p["fluidity"],
+                                      p["separation_distance"])
+    t_vis, _ = analytic.viscous_transition(p["radius"], p["fluidity"], p["separation_distance"], p["surface_tension"])
+    return t1, t_vis
+
+
+# The consistent formulation follows the analytic law within 0.06 % (README); t(a/R = 1) is interpolated
+# linearly between outputs (measured 2e-5 to 4e-5 off), t_vis is located between outputs from the stage-2
+# power law (measured 0.08 % to 0.17 % off).
+T1_REL, TVIS_REL = 2e-4, 3e-3
+
+
+def test_shipped_config_follows_the_analytic_times(virgin_run):
+    _, _, base = virgin_run
+    t1, t_vis = analytic_times(base)
+    assert base["t_neck_ratio_1_s"] == pytest.approx(t1, rel=T1_REL)
+    assert base["t_vis_s"] == pytest.approx(t_vis, rel=TVIS_REL)
+
+
 def test_radius_override_slows_growth(run_cli, tmp_path, virgin_run):
     _, _, base = virgin_run
     summary = simulate(run_cli, tmp_path / "r40", "--radius", "40e-6")
     assert summary["parameters"]["radius"] == 40e-6
-    assert summary["t_neck_ratio_1_s"] > base["t_neck_ratio_1_s"] * 1.1
-    assert summary["t_vis_s"] >= base["t_vis_s"]
+    t1, t_vis = analytic_times(summary)
+    assert summary["t_neck_ratio_1_s"] == pytest.approx(t1, rel=T1_REL)
+    assert summary["t_vis_s"] == pytest.approx(t_vis, rel=TVIS_REL)
+    # in stage 3, t(a/R = 1) = R / (8 C1 γ): proportional to R
+    assert summary["t_neck_ratio_1_s"] / base["t_neck_ratio_1_s"] == pytest.approx(40 / 32.1, rel=2 * T1_REL)
     # the plateau a/R depends on the ratio delta_f / R only
-    assert summary["final_neck_ratio"] == pytest.approx(base["final_neck_ratio"], rel=1e-4)
+    assert summary["final_neck_ratio"] == pytest.approx(base["final_neck_ratio"], rel=1e-5)
 
 
 def test_fluidity_and_separation_overrides_are_recorded(run_cli, tmp_path, virgin_run):
@@ -165,8 +195,9 @@ def test_fluidity_and_separation_overrides_are_recorded(run_cli, tmp_path, virgi
     assert summary["parameters"]["fluidity"] == 5.4e-5
     assert summary["parameters"]["separation_distance"] == 1.3e-6
     assert summary["parameters"]["radius"] == 32.1e-6
-    # a more fluid polymer with a larger separation distance sinters faster
-    assert summary["t_neck_ratio_1_s"] < base["t_neck_ratio_1_s"]
+    t1, t_vis = analytic_times(summary)
+    assert summary["t_neck_ratio_1_s"] == pytest.approx(t1, rel=T1_REL)
+    assert summary["t_vis_s"] == pytest.approx(t_vis, rel=TVIS_REL)
 
 
 def test_formulation_override(run_cli, tmp_path):
@@ -264,6 +295,75 @@ def test_batch_matches_single_runs(run_cli, tmp_path):
 
 
 def test_t_end_not_a_multiple_of_the_output_interval(run_cli, tmp_path):
+    """The requested 1.09 s is recorded and covered: the curve runs to the first output at or after it (7/6 s)."""
     summary = simulate(run_cli, tmp_path / "t109", "--t-end", "1.09")
     _, _, rows = read_curve(tmp_path / "t109" / "curve.csv")
-    assert summary["t_end_s"] == pytest.approx(float(rows[-1]["time_s"]), rel=1e-9)
+    times = [float(r["time_s"]) for r in rows]
+    assert summary["t_end_requested_s"] == 1.09
+    assert times[-2] < 1.09 <= times[-1]
+    assert times[-1] == pytest.approx(7 / 6, rel=1e-9)
+    assert summary["t_end_s"] == pytest.approx(7 / 6, rel=1e-12)
+    assert summary["engine_steps"] * summary["timestep_s"] == pytest.approx(7 / 6, rel=1e-12)
+
+
+# ----------------------------------------------------------------------------- a user's own material
+
+MY_MATERIAL = """materials:
+  MyPA:
+    name: a user's polyamide
+    surface_tension: {value: 0.080, unit: N/m, source: my datasheet 2025}
+    compliance: {value: 2.58e-10, unit: 1/Pa, source: paper Table 2 (PA12 row)}
+"""
+
+
+def _user_config(tmp_path: Path, material: str, extra: str = "") -> Path:
+    text = VIRGIN.read_text().replace("material: PA12", material, 1).replace("t_end: 20.0", "t_end: 2.0") + extra
+    path = tmp_path / "mine.yaml"
+    path.write_text(text)
+    return path
+
+
+def test_user_material_by_file_option_and_inline_block(run_cli, tmp_path):
+    """γ doubled (80 mN/m) halves the stage-3 time scale: t(a/R = 1) = R/(8 C1 γ); all three ways give one curve."""
+    (tmp_path / "my_materials.yaml").write_text(MY_MATERIAL)
+    in_config = _user_config(tmp_path, "material: MyPA\nmaterials: my_materials.yaml")
+    by_config = simulate(run_cli, tmp_path / "a", config=in_config)
+    assert by_config["parameters"]["surface_tension"] == 0.080
+    plain = _user_config(tmp_path, "material: MyPA")
+    plain = plain.rename(tmp_path / "plain.yaml")
+    by_option = simulate(run_cli, tmp_path / "b", "--materials", tmp_path / "my_materials.yaml", config=plain)
+    inline = _user_config(tmp_path, "material:\n  name: MyPA\n"
+                                    "  surface_tension: {value: 0.080, unit: N/m, source: my datasheet 2025}\n"
+                                    "  compliance: {value: 2.58e-10, unit: 1/Pa, source: paper Table 2}")
+    by_inline = simulate(run_cli, tmp_path / "c", config=inline)
+    curves = {k: (tmp_path / k / "curve.csv").read_text().split("time_s,", 1)[1] for k in "abc"}
+    assert curves["a"] == curves["b"] == curves["c"]
+    shipped = simulate(run_cli, tmp_path / "d", "--t-end", "2")
+    t1_mine, _ = analytic_times({**by_inline, "parameters": {**by_inline["parameters"]}})
+    assert by_option["t_neck_ratio_1_s"] == pytest.approx(t1_mine, rel=T1_REL)
+    assert shipped["t_neck_ratio_1_s"] is None  # PA12's γ: a/R = 1 only at 3.7 s
+
+
+def test_fit_frenkel_takes_the_material_from_the_data_header(run_cli, tmp_path):
+    """A PS file is fitted with PS's γ (35.6 mN/m) and compared with PS's viscosity (93 Pa s)."""
+    from sinterflow.paths import DATA_DIR
+
+    ps = DATA_DIR / "neck_growth" / "raw" / "PS_virgin_R30.00um_Hejmady_Rseries.csv"
+    out = tmp_path / "fit.json"
+    result = run_cli("fit-frenkel", ps, "--output", out)
+    assert result.returncode == 0, result.stderr
+    fit = json.loads(out.read_text())
+    assert fit["material"] == "PS"
+    assert fit["paper_viscosity_Pa_s"] == 93.0
+    assert fit["curves"][0]["surface_tension_N_per_m"] == 0.0356
+    assert "93 Pa s" in result.stdout
+    names = {f["name"] for f in fit["curves"][0]["fits"].values()}
+    assert names == {"Frenkel", "modified Frenkel", "rescaled modified Frenkel (x3/2)"}
+    fits = fit["curves"][0]["fits"]
+    # same curves at 3/2 of the viscosity
+    assert fits["modified_rescaled"]["viscosity"] == pytest.approx(1.5 * fits["modified"]["viscosity"], rel=1e-6)
+    assert fits["modified_rescaled"]["rmse"] == pytest.approx(fits["modified"]["rmse"], rel=1e-6)
+    # an explicit --material wins over the header
+    forced = run_cli("fit-frenkel", ps, "--material", "PA12", "--output", tmp_path / "pa12.json")
+    assert forced.returncode == 0, forced.stderr
+    assert json.loads((tmp_path / "pa12.json").read_text())["curves"][0]["surface_tension_N_per_m"] == 0.040

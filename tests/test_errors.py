@@ -701,3 +701,53 @@ def test_fix_messages_name_only_options_the_command_has(run_cli, tmp_path):
             # an option of another command may be named only together with that command's name
             foreign = {o for o in named - options if not re.search(r"\b(simulate|batch|calibrate)\b.*" + o, err)}
             assert not foreign, (command, foreign, err)
+
+
+# ----------------------------------------------------------------------------- a user's own materials
+
+GOOD_PROPERTY = "{value: 0.04, unit: N/m, source: my datasheet}"
+
+
+@pytest.mark.parametrize("surface_tension,needles,field", [
+    ("{value: 0.04, unit: N/m}", ("has no 'source'",), "materials.Mine.surface_tension"),
+    ("{value: 40, unit: mN/m, source: datasheet}", ("must be 'N/m' (SI)",), "materials.Mine.surface_tension.unit"),
+    ("{value: 0.04, unit: N/m, source: datasheet, 2025}", ("unknown key",), "materials.Mine.surface_tension.2025"),
+    ("{value: -0.04, unit: N/m, source: datasheet}", ("lies outside",), "materials.Mine.surface_tension.value"),
+    ("{value: .inf, unit: N/m, source: datasheet}", ("must be finite",), "materials.Mine.surface_tension.value"),
+    ("0.04", ("must be {value: V, unit: N/m, source: TEXT}",), "materials.Mine.surface_tension"),
+])
+def test_user_materials_file_is_validated_like_the_shipped_one(run_cli, tmp_path, surface_tension, needles, field):
+    mats = write(tmp_path, "materials:\n  Mine:\n    surface_tension: " + surface_tension + "\n"
+                 "    compliance: {value: 2.58e-10, unit: 1/Pa, source: paper Table 2}\n", "mats.yaml")
+    config = write(tmp_path, BASE.replace("material: PA12", "material: Mine"))
+    assert_clear_error(simulate(run_cli, config, tmp_path, "--materials", mats, env=no_engine(tmp_path)), *needles,
+                       path=mats, line=3, field=field)
+
+
+def test_user_material_errors(run_cli, tmp_path):
+    mats = write(tmp_path, "materials:\n  Mine:\n    surface_tension: " + GOOD_PROPERTY + "\n", "mats.yaml")
+    config = write(tmp_path, BASE.replace("material: PA12", "material: Mine"))
+    env = no_engine(tmp_path)
+    assert_clear_error(simulate(run_cli, config, tmp_path, "--materials", mats, env=env), "has no compliance",
+                       path=mats, field="materials.Mine")
+    assert_clear_error(simulate(run_cli, config, tmp_path, "--materials", tmp_path / "nope.yaml", env=env),
+                       "does not exist", field="--materials")
+    assert_clear_error(simulate(run_cli, config, tmp_path, env=env), "unknown material 'Mine'", "--materials FILE",
+                       path=config, line=1, field="material")
+    inline = write(tmp_path, BASE.replace("material: PA12", "material: {surface_tension: " + GOOD_PROPERTY + "}"),
+                   "inline.yaml")
+    assert_clear_error(simulate(run_cli, inline, tmp_path, env=env), "has no compliance", path=inline, line=1,
+                       field="material")
+    by_key = write(tmp_path, BASE.replace("material: PA12", "material: Mine\nmaterials: missing.yaml"), "key.yaml")
+    assert_clear_error(simulate(run_cli, by_key, tmp_path, env=env), "does not exist", path=by_key,
+                       field="materials")
+
+
+def test_fit_frenkel_without_a_known_material(run_cli, tmp_path):
+    data = write(tmp_path, "# material: Unobtainium\n# particle_radius_R_m: 3e-5\ntime_s,a_over_R\n0,0.1\n1,0.3\n",
+                 "u.csv")
+    assert_clear_error(run_cli("fit-frenkel", data), "unknown material 'Unobtainium'", "--surface-tension",
+                       path=data, field="material")
+    data.write_text("# particle_radius_R_m: 3e-5\ntime_s,a_over_R\n0,0.1\n1,0.3\n")
+    assert_clear_error(run_cli("fit-frenkel", data), "names no material", "# material: NAME", path=data,
+                       field="material")

@@ -48,6 +48,7 @@ class Key:
     high_open: bool = False         # value must be < high (else <= high)
     choices: tuple[str, ...] = ()
     why: str = ""                   # why the bounds are what they are (said in the error)
+    type_text: str = ""             # the type as the README shows it, when not derived from kind
 
     @property
     def leaf(self) -> str:
@@ -58,8 +59,11 @@ class Key:
         """The bounds as an interval, e.g. '(0, 3600]'."""
         if self.low is None and self.high is None:
             return ""
-        low = "-inf" if self.low is None else f"{self.low:g}"
-        high = "inf" if self.high is None else f"{self.high:g}"
+        def text(x: float) -> str:
+            return str(x) if isinstance(x, int) else f"{x:g}"
+
+        low = "-inf" if self.low is None else text(self.low)
+        high = "inf" if self.high is None else text(self.high)
         opening = "(" if self.low_open or self.low is None else "["
         closing = ")" if self.high_open or self.high is None else "]"
         return f"{opening}{low}, {high}{closing}"
@@ -93,7 +97,7 @@ MAX_DATA_NECK_RATIO = 1.2 * FULL_COALESCENCE_NECK_RATIO
 KEYS: tuple[Key, ...] = (
     Key("description", "string", None, "free text"),
     Key("material", "block", None, "a material of data/materials.yaml, of the `materials` file, or an inline "
-        "block {name, surface_tension, compliance, ...} each {value, unit, source}"),
+        "block {name, surface_tension, compliance, ...} each {value, unit, source}", type_text="name or mapping"),
     Key("materials", "string", None, "a materials file (same format as data/materials.yaml), relative to the "
         "config; `--materials FILE` overrides it"),
     Key("state", "string", "virgin", "virgin, aged1, aged2 (selects the paper's published values)"),
@@ -114,7 +118,7 @@ KEYS: tuple[Key, ...] = (
     Key("engine.timeout_s", "number", 600.0, "engine time-out", "s", low=0.0, high=1e6, low_open=True),
     Key("calibration", "block", None, "the Bayesian calibration (only `calibrate` needs it)"),
     Key("calibration.data", "block", None, "measured curves, each {file, radius [m], label}; several are "
-        "calibrated jointly"),
+        "calibrated jointly", type_text="list"),
     Key("calibration.parameters", "block", None, "prior boxes {param_min, param_max, log_scale} per parameter, "
         "optionally per formulation"),
     Key("calibration.num_samples", "integer", 50, "samples per iteration", low=2, high=100_000),
@@ -150,7 +154,8 @@ def keys_markdown() -> str:
     """The README's key list, generated from KEYS."""
     lines = ["| key | type | default | unit | bounds | meaning |", "|---|---|---|---|---|---|"]
     for k in KEYS:
-        kind = "/".join(k.choices) if k.kind == "choice" else ("mapping" if k.kind == "block" else k.kind)
+        kind = k.type_text or ("/".join(k.choices) if k.kind == "choice" else
+                               "mapping" if k.kind == "block" else k.kind)
         shown = "–" if k.default is None else (f"{k.default:.6g}" if isinstance(k.default, float) else
                                                str(k.default).lower() if isinstance(k.default, bool) else k.default)
         lines.append(f"| `{k.name}` | {kind} | {shown} | {k.unit or '–'} | {k.bounds_text() or '–'} | "

@@ -751,3 +751,28 @@ def test_fit_frenkel_without_a_known_material(run_cli, tmp_path):
     data.write_text("# particle_radius_R_m: 3e-5\ntime_s,a_over_R\n0,0.1\n1,0.3\n")
     assert_clear_error(run_cli("fit-frenkel", data), "names no material", "# material: NAME", path=data,
                        field="material")
+
+
+def test_readme_key_list_is_the_key_table():
+    """README.md's configuration table is generated from sinterflow.config.KEYS (one source for every default)."""
+    from sinterflow.config import keys_markdown
+    from sinterflow.paths import PROJECT_DIR
+
+    readme = (PROJECT_DIR / "README.md").read_text()
+    table = readme.split("<!-- keys:start -->\n", 1)[1].split("\n<!-- keys:end -->", 1)[0]
+    assert table == keys_markdown(), "regenerate the README table from sinterflow.config.keys_markdown()"
+
+
+def test_key_table_drives_the_defaults_and_bounds(tmp_path):
+    """The dataclass defaults and the parser's bounds come from KEYS: change a Key, both follow."""
+    import dataclasses
+
+    from sinterflow.config import KEYS, CalibrationSettings, load_config
+
+    fields = {f.name: f.default for f in dataclasses.fields(CalibrationSettings)}
+    for key in KEYS:
+        if key.name.startswith("calibration.") and key.kind != "block":
+            assert fields[key.leaf] == key.default, key.name
+    cfg = load_config(write(tmp_path, BASE.replace("t_end: 1.0\n", "")))
+    assert cfg.t_end == next(k.default for k in KEYS if k.name == "t_end")
+    assert cfg.timeout_s == next(k.default for k in KEYS if k.name == "engine.timeout_s")

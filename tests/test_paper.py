@@ -56,9 +56,9 @@ def test_reduced_campaign(tmp_path):
                   "t_neck_ratio_1_diff_percent", "t_full_merging_s", "paper_t_full_merging_s",
                   "t_full_merging_diff_percent", "time_resolution_s", "material", "state"],
         "frenkel": ["curve", "radius_um", "eta_original_ls_Pa_s", "rmse_original_ls", "eta_modified_ls_Pa_s",
-                    "rmse_modified_ls", "eta_modified_printed_ls_Pa_s", "eta_original_maxov_Pa_s",
+                    "rmse_modified_ls", "eta_modified_rescaled_ls_Pa_s", "eta_original_maxov_Pa_s",
                     "eta_modified_maxov_Pa_s", "paper_viscosity_Pa_s", "eta_modified_ls_diff_percent",
-                    "eta_modified_printed_ls_diff_percent", "consistent_equivalent_viscosity_Pa_s", "material",
+                    "eta_modified_rescaled_ls_diff_percent", "consistent_equivalent_viscosity_Pa_s", "material",
                     "state"],
         "prediction": ["curve", "radius_um", "points", "rmse_consistent", "rmse_reference"],
     }
@@ -84,8 +84,16 @@ def test_reduced_campaign(tmp_path):
     assert len(prediction["curves"]) == 6 and all(c["rmse"] > 0 for c in prediction["curves"])
     report = (paper / "report.md").read_text()
     for text in ("PA12 virgin", "PA12 second aged", "Characteristic times", "Frenkel", "Predictive check",
-                 "figures/fig17_stress_vs_rate.png"):
-        assert text in report
+                 "figures/fig17_stress_vs_rate.png", "rescaled modified Frenkel", "Pokluda",
+                 "## Sintering stress (eq. 19)", "t = 0 row is an artefact", "conflicts with the paper's narrative"):
+        assert text in report, text
+    assert "printed rate" not in report and "corrected" not in report
+    # the published modified Frenkel and its rescaled variant: same curves at 3/2 of the viscosity
+    with open(paper / "tables" / "frenkel.csv") as handle:
+        frenkel = list(csv.DictReader(line for line in handle if not line.startswith("#")))
+    for row in frenkel:
+        assert float(row["eta_modified_rescaled_ls_Pa_s"]) == pytest.approx(1.5 * float(row["eta_modified_ls_Pa_s"]),
+                                                                            rel=1e-4)
 
     # nothing changed: nothing to do
     assert make(paper, "-q", str(paper / "report.md"), check=False).returncode == 0

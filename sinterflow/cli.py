@@ -25,11 +25,17 @@ def user_errors(func):
             click.echo(f"Error: {exc}", err=True)
             sys.exit(exc.exit_code)
         except OSError as exc:  # a file operation outside fileio's writers: still one paragraph, never a traceback
+            import errno
+
             from sinterflow.fileio import output_error
 
-            error = output_error(Path(exc.filename or "a result file"), exc)
-            click.echo(f"Error: {error}", err=True)
-            sys.exit(error.exit_code)
+            if exc.errno in (errno.ENOSPC, errno.EDQUOT, errno.EROFS):
+                error = output_error(Path(exc.filename or "a result file"), exc)
+                click.echo(f"Error: {error}", err=True)
+                sys.exit(error.exit_code)
+            where = f"{exc.filename}: " if exc.filename else ""
+            click.echo(f"Error: {where}{exc.strerror or exc}. Fix: check the path and its permissions.", err=True)
+            sys.exit(1)
         except KeyboardInterrupt:
             click.echo("Interrupted; everything already computed is kept on disk.", err=True)
             sys.exit(130)
@@ -293,7 +299,10 @@ def calibrate(config: Path, output: Path, formulation, jobs, executor, scheduler
 @click.option("--output", "-o", type=click.Path(path_type=Path), default=None, help="Write the fits as JSON.")
 @user_errors
 def fit_frenkel(data, radius, material, surface_tension, config_path, method, output, materials_file) -> None:
-    """Fit the viscosity η of the original and the modified Frenkel models to a measured curve (spec §6)."""
+    """Fit the viscosity η of the original and the modified Frenkel models to a measured curve (spec §6).
+
+    DATA is a CSV file, or the file name of a shipped measured curve (data/neck_growth/, see its INDEX.md).
+    """
     from sinterflow import materials
     from sinterflow.baselines import fit_frenkel as fit_one
     from sinterflow.baselines import fit_frenkel_for_config
@@ -311,6 +320,9 @@ def fit_frenkel(data, radius, material, surface_tension, config_path, method, ou
         _check_positive("--surface-tension", surface_tension)
         if method == "both":
             raise ConfigError("'both' needs --config.", field="--method", fix="use least_squares or max_overlap.")
+        from sinterflow.paths import shipped_curve
+
+        data = shipped_curve(data)
         curve = read_curve(Path(data), radius=radius)
         name = material or curve.material
         known = materials.material_names(materials_file)

@@ -11,6 +11,11 @@ class SinterflowError(Exception):
     exit_code = 1
 
 
+def _printable(text: str) -> str:
+    """Text with line breaks and other control characters escaped, so that an error stays one paragraph."""
+    return "".join(c if c.isprintable() or c == " " else repr(c)[1:-1] for c in str(text))
+
+
 class ConfigError(SinterflowError):
     """Invalid configuration or input data: names the file, the line and the field."""
 
@@ -21,12 +26,12 @@ class ConfigError(SinterflowError):
         self.path, self.line, self.field, self.fix = path, line, field, fix
         where = []
         if path is not None:
-            where.append(f"{path}")
+            where.append(_printable(path))
         if line is not None:
             where.append(f"line {line}")
         if field:
-            where.append(f"field '{field}'")
-        text = (", ".join(where) + ": " if where else "") + message
+            where.append(f"field '{_printable(field)}'")
+        text = (", ".join(where) + ": " if where else "") + _printable(message)
         if fix:
             text += f" Fix: {fix}"
         super().__init__(text)

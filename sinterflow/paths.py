@@ -27,6 +27,18 @@ CONFIGS_DIR = _shipped("configs")
 MODEL_SOURCES_DIR = PACKAGE_DIR / "engine" / "liggghts"
 
 
+def shipped_curve(name: str | Path) -> Path:
+    """A measured curve as given, or the shipped one of that file name (data/neck_growth/raw or derived)."""
+    path = Path(name)
+    if path.exists() or len(path.parts) != 1:
+        return path
+    for folder in ("raw", "derived"):
+        candidate = DATA_DIR / "neck_growth" / folder / path.name
+        if candidate.is_file():
+            return candidate
+    return path
+
+
 def sinterflow_home() -> Path:
     """The cache directory: $SINTERFLOW_HOME, default ~/.cache/sinterflow."""
     env = os.environ.get("SINTERFLOW_HOME")

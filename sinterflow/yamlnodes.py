@@ -23,6 +23,7 @@ MAX_FILE_BYTES = 1_000_000
 
 # YAML 1.1 (PyYAML) reads an exponent without a dot, e.g. 3e-5, as text; YAML 1.2 reads it as a number.
 _YAML12_FLOAT = re.compile(r"^[-+]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)[eE][-+]?[0-9]+$")
+_TIMESTAMP = "tag:yaml.org,2002:timestamp"
 _PLAIN_TAGS = {"tag:yaml.org,2002:" + t for t in ("str", "int", "float", "bool", "null", "map", "seq")}
 
 
@@ -85,6 +86,8 @@ class _Converter:
         if id(node) in self.active:
             raise ConfigError("refers to itself through a YAML alias.", path=self.path, line=line,
                               field=name or None, fix="remove the recursive alias.")
+        if isinstance(node, yaml.ScalarNode) and node.tag == _TIMESTAMP and node.style is None:
+            return Node(str(node.value), self.path, line, name)  # a bare date is text here, not a timestamp
         if node.tag not in _PLAIN_TAGS:
             raise ConfigError(f"has the YAML tag {node.tag!r}, which sinterflow does not read.", path=self.path,
                               line=line, field=name or None, fix="remove the tag (e.g. '!!python/...' or '!x').")

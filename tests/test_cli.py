@@ -363,6 +363,10 @@ def test_fit_frenkel_takes_the_material_from_the_data_header(run_cli, tmp_path):
     # same curves at 3/2 of the viscosity
     assert fits["modified_rescaled"]["viscosity"] == pytest.approx(1.5 * fits["modified"]["viscosity"], rel=1e-6)
     assert fits["modified_rescaled"]["rmse"] == pytest.approx(fits["modified"]["rmse"], rel=1e-6)
+    # a shipped curve can be named from anywhere
+    named = run_cli("fit-frenkel", ps.name, "--output", tmp_path / "named.json", cwd=tmp_path)
+    assert named.returncode == 0, named.stderr
+    assert json.loads((tmp_path / "named.json").read_text())["curves"][0]["fits"] == fit["curves"][0]["fits"]
     # an explicit --material wins over the header
     forced = run_cli("fit-frenkel", ps, "--material", "PA12", "--output", tmp_path / "pa12.json")
     assert forced.returncode == 0, forced.stderr

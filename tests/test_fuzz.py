@@ -10,7 +10,7 @@ import tempfile
 from pathlib import Path
 
 import yaml
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from sinterflow.config import load_config, read_curve
@@ -90,6 +90,7 @@ def test_arbitrary_text_loads_or_raises_config_error(text):
 
 @FUZZ
 @given(path=st.sampled_from(PATHS), new=yaml_data)
+@example(path=("parameters",), new={"\n": None})  # found by this test: a key holding a line break
 def test_one_replaced_value_loads_or_raises_config_error(path, new):
     _load(yaml.safe_dump(_replaced(path, new), allow_unicode=True))
 

@@ -2,14 +2,25 @@
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import json
+import signal
 import sys
 from pathlib import Path
 
 import click
 
 from sinterflow.errors import SinterflowError
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (what schedulers and time-outs send), raised like Ctrl-C so that every clean-up runs."""
+
+
+def _terminate(signum, frame) -> None:
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)  # one clean-up, however often the signal comes
+    raise Terminated()
 
 
 def user_errors(func):
@@ -22,6 +33,10 @@ def user_errors(func):
         except SinterflowError as exc:
             click.echo(f"Error: {exc}", err=True)
             sys.exit(exc.exit_code)
+        except Terminated:
+            click.echo("Terminated (SIGTERM); the engine runs were stopped and everything already computed is "
+                       "kept on disk (a calibration continues with --resume).", err=True)
+            sys.exit(128 + signal.SIGTERM)
         except KeyboardInterrupt:
             click.echo("Interrupted; everything already computed is kept on disk.", err=True)
             sys.exit(130)
@@ -29,10 +44,29 @@ def user_errors(func):
     return wrapper
 
 
+@contextlib.contextmanager
+def claimed(output: Path, command: str, own_names: tuple[str, ...], previous_results: tuple[str, ...] = ()):
+    """Hold OUTPUT for one command (one writer, a directory sinterflow created); its old results removed first.
+
+    A failed run therefore never leaves an earlier run's curve that would look like its result.
+    """
+    from sinterflow.locking import claim_directory
+
+    lock = claim_directory(output, command, own_names)
+    try:
+        for name in previous_results:
+            (Path(output) / name).unlink(missing_ok=True)
+        yield
+    finally:
+        lock.release()
+
+
 @click.group()
 @click.version_option(package_name="sinterflow")
 def main() -> None:
     """sinterflow: DEM sintering of polymer particle pairs on LIGGGHTS, and its Bayesian calibration."""
+    if signal.getsignal(signal.SIGTERM) is signal.SIG_DFL:
+        signal.signal(signal.SIGTERM, _terminate)
 
 
 @main.group()
@@ -105,12 +139,17 @@ def simulate(config: Path, output: Path, radius, fluidity, separation_distance, 
                         ("--separation-distance", separation_distance), ("--t-end", t_end),
                         ("--timeout", timeout)):
         _check_positive(name, value)
+    from sinterflow.engine.run import LAUNCH_NAME, LOG_NAME, SCREEN_NAME
+    from sinterflow.simulate import DECK_NAME, DUMP_NAME
+
     cfg = load_config(config)
     params = cfg.pair(**_overrides(radius, fluidity, separation_distance, formulation))
     found = find_engine(engine_path)
-    _, summary = simulate_to_dir(params, output, t_end=t_end or cfg.t_end, output_interval=cfg.output_interval,
-                                 engine=found, timeout_s=timeout or cfg.timeout_s,
-                                 config={"file": str(cfg.path), "content": cfg.raw})
+    results = ("summary.json", "curve.csv", "curve.png", "curve.pdf", "curve.svg")
+    with claimed(output, "simulate", (*results, DECK_NAME, DUMP_NAME, LOG_NAME, SCREEN_NAME, LAUNCH_NAME), results):
+        _, summary = simulate_to_dir(params, output, t_end=t_end or cfg.t_end, output_interval=cfg.output_interval,
+                                     engine=found, timeout_s=timeout or cfg.timeout_s,
+                                     config={"file": str(cfg.path), "content": cfg.raw})
     def fmt(v):
         return "not reached" if v is None else f"{v:.4g} s"
 
@@ -136,7 +175,9 @@ def batch(config: Path, table: Path, output: Path, formulation, t_end, engine_pa
     _check_positive("--t-end", t_end)
     cfg = load_config(config)
     rows = read_parameter_table(table)
-    summary = run_table(cfg, rows, output, formulation=formulation, t_end=t_end, engine=find_engine(engine_path))
+    found = find_engine(engine_path)
+    with claimed(output, "batch", ("batch.json", "curves.csv", "engine"), ("batch.json", "curves.csv")):
+        summary = run_table(cfg, rows, output, formulation=formulation, t_end=t_end, engine=found)
     click.echo(f"{output}: {len(rows)} parameter sets in {summary['engine_launches']} engine launch(es), "
                f"{summary['wall_time_s']:.2f} s")
 
@@ -246,7 +287,10 @@ def predict(calibration_dir: Path, data, output: Path, engine_path) -> None:
     if not (Path(calibration_dir) / "calibration.json").is_file():
         raise ConfigError("holds no calibration.json.", path=calibration_dir,
                           fix="run `sinterflow calibrate` into it first.")
-    summary = predict_from_calibration(calibration_dir, list(data), output, engine=find_engine(engine_path))
+    found = find_engine(engine_path)
+    results = ("prediction.json", "prediction.csv", "prediction.png")
+    with claimed(output, "predict", (*results, "engine"), results):
+        summary = predict_from_calibration(calibration_dir, list(data), output, engine=found)
     for row in summary["curves"]:
         click.echo(f"{row['label']}: R = {row['radius_m'] * 1e6:.4g} µm, RMSE {row['rmse']:.4f}")
 

@@ -7,11 +7,20 @@ executor never changes them (each pair is independent of its chunk: see simulate
 from __future__ import annotations
 
 import concurrent.futures as cf
+import multiprocessing
 import os
+import re
+import signal
 from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 
-from sinterflow.errors import ConfigError
+from sinterflow.errors import ConfigError, SinterflowError
+
+
+class ExecutorError(SinterflowError):
+    """The executor itself failed (a Dask scheduler that went away, a worker process that died)."""
+
+    exit_code = 6
 
 
 def run_chunk(task: dict) -> dict:
@@ -32,6 +41,31 @@ def run_chunk(task: dict) -> dict:
     }
 
 
+def _worker_init() -> None:
+    """In each local worker: die with the parent, stop cleanly on SIGTERM, leave Ctrl-C to the parent.
+
+    Workers are spawned (not forked), so they inherit no open file of the parent, in particular not the
+    output directory's lock: the lock is released the moment the parent ends, however it ends.
+    """
+    from sinterflow.engine.run import PR_SET_PDEATHSIG
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _exit_on_signal)
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+    except (OSError, AttributeError):
+        pass
+    if os.getppid() == 1:  # the parent is already gone
+        raise SystemExit(1)
+
+
+def _exit_on_signal(signum, frame) -> None:
+    # SystemExit unwinds the running chunk: run_deck kills its engine's process group on the way out
+    raise SystemExit(128 + signum)
+
+
 class LocalExecutor:
     """Chunks on N local processes (N = 1 runs in this process)."""
 
@@ -39,7 +73,10 @@ class LocalExecutor:
 
     def __init__(self, jobs: int = 1):
         self.jobs = max(1, int(jobs))
-        self._pool = cf.ProcessPoolExecutor(max_workers=self.jobs) if self.jobs > 1 else None
+        self._pool = None
+        if self.jobs > 1:
+            self._pool = cf.ProcessPoolExecutor(max_workers=self.jobs, mp_context=multiprocessing.get_context("spawn"),
+                                                initializer=_worker_init)
 
     def run(self, func: Callable[[dict], dict], tasks: Iterable[dict]) -> Iterator[dict]:
         """Yield results as tasks complete."""
@@ -51,13 +88,35 @@ class LocalExecutor:
         futures = [self._pool.submit(func, task) for task in tasks]
         try:
             for future in cf.as_completed(futures):
-                yield future.result()
+                try:
+                    yield future.result()
+                except cf.process.BrokenProcessPool as exc:
+                    raise ExecutorError(f"A local worker process died unexpectedly ({exc}). Everything computed "
+                                        "so far is kept. Fix: run the same command again with --resume.") from None
         except BaseException:
             for future in futures:
                 future.cancel()
+            self.terminate()
             raise
 
+    def terminate(self) -> None:
+        """Stop the workers now (SIGTERM: each kills the engine it runs), without waiting for their chunks."""
+        if self._pool is None:
+            return
+        processes = list((getattr(self._pool, "_processes", None) or {}).values())
+        for process in processes:
+            if process.is_alive():
+                process.terminate()
+        for process in processes:
+            process.join(timeout=15)
+            if process.is_alive():
+                process.kill()
+                process.join(timeout=5)
+        self._pool.shutdown(wait=False, cancel_futures=True)
+        self._pool = None
+
     def close(self) -> None:
+        """Wait for the workers to finish and stop them."""
         if self._pool is not None:
             self._pool.shutdown(wait=True, cancel_futures=True)
 
@@ -67,40 +126,85 @@ class DaskExecutor:
 
     name = "dask"
 
-    def __init__(self, address: str):
+    def __init__(self, address: str, *, timeout_s: float = 30.0):
+        check_scheduler_address(address)
         try:
             from dask.distributed import Client
         except ImportError as exc:
             raise ConfigError("the Dask executor needs the 'distributed' package.", field="--executor",
                               fix="pip install 'sinterflow[dask]' (or 'dask[distributed]').") from exc
+        self.address = address
         try:
-            self.client = Client(address, timeout=30)
-        except OSError as exc:
-            raise ConfigError(f"cannot reach the Dask scheduler at {address} ({exc}).", field="--scheduler",
-                              fix="start it (`dask scheduler`) or correct the address.") from exc
-        self.jobs = max(1, sum(self.client.nthreads().values()))
+            self.client = Client(address, timeout=timeout_s)
+            self.jobs = max(1, sum(self.client.nthreads().values()))
+        except Exception as exc:  # OSError, TimeoutError, ValueError of a bad address, distributed's own
+            raise ConfigError(f"cannot reach the Dask scheduler at {address} ({type(exc).__name__}: {exc}).",
+                              field="--scheduler",
+                              fix="start it (`dask scheduler`) or correct the address.") from None
 
     def run(self, func: Callable[[dict], dict], tasks: Iterable[dict]) -> Iterator[dict]:
+        """Yield results as tasks complete; a scheduler that goes away is an ExecutorError, results so far kept."""
         from dask.distributed import as_completed
 
-        futures = [self.client.submit(func, task, pure=False) for task in tasks]
+        try:
+            futures = [self.client.submit(func, task, pure=False) for task in tasks]
+        except Exception as exc:
+            raise self._lost(exc) from None
         try:
             for future in as_completed(futures):
-                yield future.result()
+                try:
+                    result = future.result()
+                except SinterflowError:
+                    raise
+                except Exception as exc:
+                    raise self._lost(exc) from None
+                yield result
         except BaseException:
-            self.client.cancel(futures)
+            try:
+                self.client.cancel(futures)
+            except Exception:
+                pass
             raise
 
+    def _lost(self, exc: BaseException) -> ExecutorError:
+        return ExecutorError(f"The Dask scheduler at {self.address} stopped serving this run "
+                             f"({type(exc).__name__}: {exc}). Everything computed so far is kept. Fix: restart "
+                             "the scheduler (or use --executor local) and run the same command with --resume.")
+
     def close(self) -> None:
-        self.client.close()
+        """Disconnect from the scheduler (the cluster itself stays up)."""
+        try:
+            self.client.close(timeout=10)
+        except Exception:
+            pass  # a scheduler that is gone cannot be told goodbye
+
+
+_ADDRESS = re.compile(r"(?:(tcp|tls|ws|wss|ucx|inproc)://)?(\[[0-9A-Fa-f:]+\]|[A-Za-z0-9_.-]+)(?::(\d{1,5}))?/?")
+
+
+def check_scheduler_address(address: str) -> None:
+    """A Dask scheduler address: [tcp|tls|ws|wss|ucx|inproc://]HOST[:PORT]; anything else is a ConfigError."""
+    match = _ADDRESS.fullmatch(address.strip()) if isinstance(address, str) else None
+    port = match.group(3) if match else None
+    if match is None or (port is not None and not 0 < int(port) < 65536):
+        raise ConfigError(f"'{address}' is not a Dask scheduler address.", field="--scheduler",
+                          fix="give the address the scheduler prints, e.g. tcp://127.0.0.1:8786.")
 
 
 def make_executor(kind: str = "local", *, jobs: int | None = None, scheduler: str | None = None):
-    """The executor the CLI asked for; Dask without an address falls back to local processes."""
-    if kind == "dask" and scheduler:
-        return DaskExecutor(scheduler)
+    """The executor the CLI asked for; Dask needs the address of a running scheduler."""
     if kind not in ("local", "dask"):
         raise ConfigError(f"unknown executor '{kind}'.", field="--executor", fix="use local or dask.")
+    if kind == "dask":
+        if not scheduler:
+            raise ConfigError("the Dask executor needs the scheduler's address; it does not start a cluster "
+                              "or fall back to local processes.", field="--scheduler",
+                              fix="add --scheduler tcp://HOST:PORT (the address `dask scheduler` prints), or use "
+                                  "--executor local --jobs N.")
+        return DaskExecutor(scheduler)
+    if scheduler:
+        raise ConfigError("is given but the executor is local.", field="--scheduler",
+                          fix="add --executor dask to use that scheduler, or drop --scheduler.")
     return LocalExecutor(jobs or 1)
 
 

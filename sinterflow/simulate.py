@@ -217,7 +217,7 @@ def simulate_many(param_sets: list[PairParameters], *, t_end: float, output_inte
         (group_dir / DECK_NAME).write_text(render_deck(pairs, dt=dt, steps_per_output=per_output,
                                                        outputs=outputs,
                                                        liggghts_version=engine.liggghts_version))
-        result = run_deck(engine, group_dir, DECK_NAME, timeout_s=timeout_s)
+        result = run_deck(engine, group_dir, DECK_NAME, timeout_s=timeout_s, outputs=(DUMP_NAME,))
         data = read_local_dump(group_dir / DUMP_NAME, len(pairs), outputs + 1)
         # output k is step k * per_output, i.e. time k * output_interval (exact multiples of the interval)
         if not np.array_equal(data["step"], np.arange(outputs + 1) * per_output):

@@ -9,12 +9,9 @@ repeats an uninterrupted one exactly (bayesian-filter.md section 6).
 
 from __future__ import annotations
 
-import fcntl
-import hashlib
-import json
+import csv
+import io
 import math
-import os
-import shutil
 import sys
 import time
 from dataclasses import asdict, dataclass, replace
@@ -23,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from sinterflow.calibration import sampling, smc
+from sinterflow.calibration.store import CalibrationStore, fingerprint
 from sinterflow.config import Config, DataSet, ParameterBox
 from sinterflow.engine.profile import Engine, find_engine
 from sinterflow.errors import ConfigError, EngineError
@@ -30,7 +28,6 @@ from sinterflow.executors import LocalExecutor, run_chunk
 from sinterflow.fileio import atomic_write_text as atomic_write
 from sinterflow.fileio import write_json
 
-SCHEMA = 1
 PARAMETER_UNITS = {"separation_distance": "m", "fluidity": "1/(Pa s)"}
 
 
@@ -110,6 +107,9 @@ class Calibration:
                 raise ConfigError(f"must be at least {2 if key == 'num_samples' else 1}, got {value}.",
                                   field=f"--{key.replace('_', '-')}", fix="give a larger value.")
         self.settings = replace(config.calibration, **overrides)
+        labels = unique_labels([d.label for d in self.settings.data])
+        self.settings = replace(self.settings, data=tuple(replace(d, label=label)
+                                                           for d, label in zip(self.settings.data, labels)))
         self.restart_if_changed = restart_if_changed
         self.formulation = formulation or config.formulation
         if self.formulation not in self.settings.boxes:
@@ -131,102 +131,46 @@ class Calibration:
         self.progress = progress or Progress()
         self.t_end = max(config.t_end, self.observations.t_end)
         self.engine_runs = 0
-        self._lock_handle = None
+        self.store = CalibrationStore(self.output_dir)
 
     # ------------------------------------------------------------------ set-up and locking
 
     def _fingerprint(self) -> dict:
-        text = Path(self.config.path).read_bytes() if self.config.path else b""
-        return {"schema": SCHEMA, "config_sha256": hashlib.sha256(text).hexdigest(),
-                "num_samples": self.settings.num_samples, "formulation": self.formulation,
-                "parameters": self.names, "engine_hash": self.engine.hash,
-                "data_sha256": [hashlib.sha256(Path(d.path).read_bytes()).hexdigest() for d in self.settings.data]}
+        return fingerprint(self.config, self.settings, self.formulation, self.names, self.engine,
+                           _settings_dict(self.settings))
 
     def _prepare(self) -> None:
-        self.output_dir.mkdir(parents=True, exist_ok=True)
-        self._lock_handle = open(self.output_dir / ".lock", "a+")
-        try:
-            fcntl.flock(self._lock_handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            self._lock_handle.seek(0)
-            owner = self._lock_handle.read().strip() or "another process"
-            self._lock_handle.close()
-            self._lock_handle = None
-            raise ConfigError(f"another calibration ({owner}) is writing this directory.", path=self.output_dir,
-                              field="--output", fix="wait for it to finish, or choose another --output.") from None
-        self._lock_handle.seek(0)
-        self._lock_handle.truncate()
-        self._lock_handle.write(f"pid {os.getpid()}\n")
-        self._lock_handle.flush()
-        run_file = self.output_dir / "run.json"
-        fingerprint = self._fingerprint()
-        if run_file.is_file():
-            if not self.resume:
-                raise ConfigError("already holds a calibration.", path=self.output_dir, field="--output",
-                                  fix="add --resume to continue it, or choose another --output.")
-            previous = json.loads(run_file.read_text())
-            changed = [k for k in fingerprint if previous.get(k) != fingerprint[k]]
-            if changed and self.restart_if_changed:
-                self.progress.update(f"{self.output_dir}: {', '.join(changed)} changed; starting afresh", final=True)
-                for path in self.output_dir.iterdir():
-                    if path.name == ".lock":
-                        continue
-                    shutil.rmtree(path) if path.is_dir() else path.unlink()
-                run_file = self.output_dir / "run.json"
-            elif changed:
-                raise ConfigError(f"was started with a different {', '.join(changed)}; resuming would mix results.",
-                                  path=self.output_dir, field="--resume",
-                                  fix="resume with the same config, formulation and engine, or use a new --output.")
-        if not run_file.is_file():
-            if self.config.path:
-                shutil.copyfile(self.config.path, self.output_dir / "config.yaml")
-            write_json(run_file, {**fingerprint, "config_file": str(self.config.path),
-                                  "settings": _settings_dict(self.settings), "boxes": [asdict(b) for b in self.boxes],
-                                  "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")})
+        self.store.open(self._fingerprint(),
+                        {"config_file": str(self.config.path), "settings": _settings_dict(self.settings),
+                         "boxes": [asdict(b) for b in self.boxes]},
+                        resume=self.resume, restart_if_changed=self.restart_if_changed, config_path=self.config.path,
+                        say=lambda text: self.progress.update(text, final=True))
 
     def _release(self) -> None:
-        if self._lock_handle is not None:
-            fcntl.flock(self._lock_handle, fcntl.LOCK_UN)
-            self._lock_handle.close()
-            self._lock_handle = None
+        self.store.close()
 
     # ------------------------------------------------------------------ samples
 
     def _iter_dir(self, k: int) -> Path:
-        return self.output_dir / f"iter_{k:03d}"
+        return self.store.iter_dir(k)
 
     def _generate_samples(self, k: int) -> tuple[np.ndarray, np.ndarray, bool]:
         """(unit samples, proposal densities, proposal_used) of iteration k, deterministic."""
         n = self.settings.num_samples
         if k == 0:
             return sampling.halton(n, len(self.names)), sampling.uniform_density(n), False
-        mixture = sampling.GaussianMixture.from_dict(
-            json.loads((self._iter_dir(k - 1) / "mixture.json").read_text())["mixture"])
+        mixture = sampling.GaussianMixture.from_dict(self.store.load_mixture(k - 1)["mixture"])
         rng = np.random.default_rng([self.settings.seed, k])
         unit, density = sampling.draw_from_mixture(mixture, n, rng=rng, inside_box=self.settings.inside_box)
         return unit, density, True
 
     def _samples(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
-        """(values, unit, proposal, proposal_used); written to samples.csv once, then read back."""
-        directory = self._iter_dir(k)
-        directory.mkdir(parents=True, exist_ok=True)
-        path = directory / "samples.csv"
-        if not path.is_file():
+        """(values, unit, proposal, proposal_used); saved once, then read back from the store."""
+        if not self.store.has_samples(k):
             unit, proposal, used = self._generate_samples(k)
             values = sampling.to_box(unit, self.lower, self.upper, self.log_scale)
-            header = ["# sinterflow calibration samples, iteration %d" % k,
-                      "# units: " + ", ".join(f"{n} [{PARAMETER_UNITS[n]}]" for n in self.names)
-                      + ", unit_* [-] (coordinates in the box), proposal_density [-] (in unit coordinates)",
-                      "# proposal_used: %s" % ("mixture density of the previous iteration" if used else "uniform"),
-                      ",".join(["sample", *self.names, *[f"unit_{n}" for n in self.names], "proposal_density"])]
-            rows = [",".join([str(i), *[repr(float(v)) for v in values[i]], *[repr(float(u)) for u in unit[i]],
-                              repr(float(proposal[i]))]) for i in range(len(values))]
-            atomic_write(path, "\n".join(header + rows) + "\n")
-        lines = [ln for ln in path.read_text().splitlines() if ln and not ln.startswith("#")]
-        used = "mixture" in path.read_text().splitlines()[2]
-        table = np.array([[float(x) for x in ln.split(",")] for ln in lines[1:]])
-        d = len(self.names)
-        return table[:, 1:1 + d], table[:, 1 + d:1 + 2 * d], table[:, 1 + 2 * d], used
+            self.store.save_samples(k, self.names, PARAMETER_UNITS, values, unit, proposal, used)
+        return self.store.load_samples(k, self.names)
 
     def _pair_dicts(self, values: np.ndarray) -> list[list[dict]]:
         """Per sample, per data set: the PairParameters as dicts."""
@@ -240,10 +184,8 @@ class Calibration:
     def _run_samples(self, k: int, values: np.ndarray) -> None:
         """Simulate every sample of iteration k that has no complete result file yet."""
         directory = self._iter_dir(k)
-        sims = directory / "simulations"
-        sims.mkdir(exist_ok=True)
         n = len(values)
-        pending = [i for i in range(n) if not (sims / f"sample_{i:04d}.json").is_file()]
+        pending = self.store.pending(k, n)
         done = n - len(pending)
         if not pending:
             return
@@ -267,7 +209,7 @@ class Calibration:
                           "units": {**PARAMETER_UNITS, "time_s": "s", "a_over_R": "1"},
                           "curves": [{"dataset": d.label, "radius_m": d.radius, **c}
                                      for d, c in zip(self.settings.data, curves)]}
-                write_json(sims / f"sample_{i:04d}.json", record)
+                self.store.save_result(k, i, record)
                 done += 1
             self.engine_runs += len(result["key"]) * len(self.settings.data)
             self.progress.update(self._status(k, done, n))
@@ -279,10 +221,9 @@ class Calibration:
         return text
 
     def _load_simulations(self, k: int, n: int) -> tuple[np.ndarray, list[list[dict]]]:
-        sims = self._iter_dir(k) / "simulations"
         matrix, curves = [], []
         for i in range(n):
-            record = json.loads((sims / f"sample_{i:04d}.json").read_text())
+            record = self.store.load_result(k, i)
             values = interpolate_curves(record["curves"], self.observations)
             if not np.all(np.isfinite(values)):
                 raise EngineError(f"sample {i} of iteration {k} has non-finite simulated values.",
@@ -295,9 +236,9 @@ class Calibration:
 
     def _iteration(self, k: int, sigma_max: float, previous_mean: np.ndarray | None) -> dict:
         directory = self._iter_dir(k)
-        marker = directory / "posterior.json"
-        if marker.is_file():
-            return json.loads(marker.read_text())
+        done = self.store.load_posterior(k)
+        if done is not None:
+            return done
         values, unit, proposal, used = self._samples(k)
         self._run_samples(k, values)
         simulated, curves = self._load_simulations(k, len(values))
@@ -309,8 +250,8 @@ class Calibration:
         mixture = sampling.fit_mixture(unit, final, max_components=self.settings.max_components,
                                        covariance_type=self.settings.covariance_type,
                                        random_state=self.settings.seed + k)
-        write_json(directory / "mixture.json", {"coordinates": "unit box (log10 where log_scale)",
-                                                 "parameters": self.names, "mixture": mixture.to_dict()})
+        self.store.save_mixture(k, {"coordinates": "unit box (log10 where log_scale)",
+                                    "parameters": self.names, "mixture": mixture.to_dict()})
         self._write_tables(directory, values, simulated, weights)
         change = None
         if previous_mean is not None:
@@ -337,7 +278,7 @@ class Calibration:
                           title=f"iteration {k}: observed vs ensemble (σ = {sigma:.3g}, ESS = {ess:.2f})")
         except Exception as exc:  # a plot must never lose a computed iteration
             summary["plot_error"] = str(exc)
-        write_json(marker, summary)
+        self.store.save_posterior(k, summary)
         return summary
 
     def _write_tables(self, directory: Path, values, simulated, weights) -> None:
@@ -402,14 +343,16 @@ class Calibration:
         rmse = {}
         lines = ["# sinterflow posterior-mean prediction",
                  "# units: time_s [s], a_over_R [1]; parameters: "
-                 + ", ".join(f"{n} = {mean[n]!r} {PARAMETER_UNITS[n]}" for n in self.names),
-                 "dataset,time_s,a_over_R" if len(curves) > 1 else "time_s,a_over_R"]
+                 + ", ".join(f"{n} = {mean[n]!r} {PARAMETER_UNITS[n]}" for n in self.names)]
+        table = io.StringIO()
+        writer = csv.writer(table, lineterminator="\n")
+        writer.writerow(["dataset", "time_s", "a_over_R"] if len(curves) > 1 else ["time_s", "a_over_R"])
         for data, curve, t, y in zip(self.settings.data, curves, self.observations.times, self.observations.values):
             predicted = np.interp(t, curve.time_s, curve.neck_ratio)
             rmse[data.label] = float(np.sqrt(np.mean((predicted - y) ** 2)))
             for ti, yi in zip(curve.time_s, curve.neck_ratio):
-                lines.append((f"{data.label}," if len(curves) > 1 else "") + f"{ti:.10g},{yi:.10g}")
-        atomic_write(self.output_dir / "prediction.csv", "\n".join(lines) + "\n")
+                writer.writerow(([data.label] if len(curves) > 1 else []) + [f"{ti:.10g}", f"{yi:.10g}"])
+        atomic_write(self.output_dir / "prediction.csv", "\n".join(lines) + "\n" + table.getvalue())
         try:
             from sinterflow.plots import plot_prediction
 
@@ -442,6 +385,24 @@ class Calibration:
         }
         write_json(self.output_dir / "calibration.json", result)
         return result
+
+
+def unique_labels(labels: list[str]) -> list[str]:
+    """The data sets' labels, a repeated one numbered (' #2', ' #3', ...) so that no two results collide."""
+    seen: dict[str, int] = {}
+    out = []
+    taken = set(labels)
+    for label in labels:
+        seen[label] = seen.get(label, 0) + 1
+        name = label
+        if seen[label] > 1:
+            count = seen[label]
+            while f"{label} #{count}" in taken:
+                count += 1
+            name = f"{label} #{count}"
+            taken.add(name)
+        out.append(name)
+    return out
 
 
 def _settings_dict(settings) -> dict:

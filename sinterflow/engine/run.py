@@ -2,18 +2,25 @@
 
 from __future__ import annotations
 
+import ctypes
+import json
 import os
 import signal
+import socket
 import subprocess
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 from sinterflow.engine.profile import Engine
 from sinterflow.errors import EngineError
+from sinterflow.fileio import write_json
 
 LOG_NAME = "log.liggghts"
 SCREEN_NAME = "engine.out"
+LAUNCH_NAME = ".launch.json"    # this run directory's launch: engine pid, deck, outputs (all written by sinterflow)
+PR_SET_PDEATHSIG = 1            # linux/prctl.h
 
 
 @dataclass(frozen=True)
@@ -35,20 +42,31 @@ def log_tail(run_dir: Path, lines: int = 12) -> str:
     return "(the engine wrote nothing)"
 
 
-def run_deck(engine: Engine, run_dir: Path, deck_name: str, *, timeout_s: float) -> RunResult:
-    """Run `engine -in deck_name` in run_dir; raise EngineError on crash or timeout."""
+def run_deck(engine: Engine, run_dir: Path, deck_name: str, *, timeout_s: float,
+             outputs: Sequence[str] = ()) -> RunResult:
+    """Run `engine -in deck_name` in run_dir; raise EngineError on crash, timeout or a missing output.
+
+    outputs are the files the deck makes the engine write: sinterflow's own copies from an earlier launch
+    in run_dir are removed first (after stopping an engine of that launch that outlived its parent), and
+    each must exist afterwards, so that a result is never parsed from a file this launch did not write.
+    """
     run_dir = Path(run_dir)
     screen = run_dir / SCREEN_NAME
+    stop_orphan(run_dir)
+    for name in (LOG_NAME, SCREEN_NAME, *outputs):
+        (run_dir / name).unlink(missing_ok=True)
     started = time.perf_counter()
     with open(screen, "w") as out:
         try:
             proc = subprocess.Popen([engine.path, "-in", deck_name, "-log", LOG_NAME, "-echo", "none"],
                                     cwd=run_dir, stdout=out, stderr=subprocess.STDOUT,
-                                    stdin=subprocess.DEVNULL, start_new_session=True)
+                                    stdin=subprocess.DEVNULL, start_new_session=True,
+                                    preexec_fn=_die_with_parent(os.getpid()))
         except OSError as exc:
             raise EngineError(f"The engine {engine.path} could not be started ({exc}).", run_dir=run_dir,
                               fix="run `sinterflow engine build`, or correct SINTERFLOW_LIGGGHTS.") from exc
         try:
+            _record_launch(run_dir, proc.pid, deck_name, outputs)
             returncode = proc.wait(timeout=timeout_s)
         except subprocess.TimeoutExpired:
             _kill(proc)
@@ -68,7 +86,92 @@ def run_deck(engine: Engine, run_dir: Path, deck_name: str, *, timeout_s: float)
     if "ERROR" in text:
         raise EngineError(f"The engine reported an error. Its last lines:\n{log_tail(run_dir)}\n", run_dir=run_dir,
                           fix="correct the input the engine names above.")
+    missing = [name for name in outputs if not (run_dir / name).is_file()]
+    if missing:
+        raise EngineError(f"The engine exited normally but did not write {', '.join(missing)}. Its last lines:\n"
+                          f"{log_tail(run_dir)}\n", run_dir=run_dir,
+                          fix="check that the engine is LIGGGHTS with the sintering model (sinterflow engine "
+                              "info) and read the deck in that directory.")
     return RunResult(run_dir, wall, run_dir / LOG_NAME)
+
+
+_libc = None
+
+
+def _die_with_parent(parent: int):
+    """A preexec_fn: the engine gets SIGKILL when the process that launched it dies (even by kill -9)."""
+    global _libc
+    if _libc is None:
+        try:
+            _libc = ctypes.CDLL(None, use_errno=True)
+            _libc.prctl  # noqa: B018  (resolved here, in the parent, not in the forked child)
+        except (OSError, AttributeError):
+            _libc = False
+    prctl = _libc.prctl if _libc else None
+
+    def preexec() -> None:
+        if prctl is not None:
+            prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+        if os.getppid() != parent:  # the parent died before prctl took effect
+            os._exit(1)
+
+    return preexec
+
+
+def _record_launch(run_dir: Path, pid: int, deck_name: str, outputs: Sequence[str]) -> None:
+    from sinterflow.locking import process_start_ticks
+
+    write_json(run_dir / LAUNCH_NAME, {"pid": pid, "host": socket.gethostname(),
+                                       "start_ticks": process_start_ticks(pid), "deck": deck_name,
+                                       "files": [deck_name, LOG_NAME, SCREEN_NAME, *outputs]})
+
+
+def _read_launch(run_dir: Path) -> dict:
+    try:
+        record = json.loads((run_dir / LAUNCH_NAME).read_text())
+    except (OSError, ValueError):
+        return {}
+    return record if isinstance(record, dict) else {}
+
+
+def stop_orphan(run_dir: Path, wait_s: float = 10.0) -> None:
+    """Kill an engine of an earlier launch in run_dir that is still running (its parent died), and wait for it."""
+    from sinterflow.locking import process_start_ticks
+
+    record = _read_launch(run_dir)
+    pid = record.get("pid")
+    if not isinstance(pid, int) or record.get("host") != socket.gethostname():
+        return
+    ticks = process_start_ticks(pid)
+    if ticks is None or ticks != record.get("start_ticks"):
+        return  # gone, or the pid now belongs to another process
+    try:
+        os.killpg(pid, signal.SIGKILL)  # the engine leads its own process group (start_new_session)
+    except (ProcessLookupError, PermissionError):
+        return
+    deadline = time.monotonic() + wait_s
+    while time.monotonic() < deadline and process_start_ticks(pid) == ticks and not _zombie(pid):
+        time.sleep(0.01)
+
+
+def _zombie(pid: int) -> bool:
+    """A process that has ended but not been reaped by its parent yet (it writes nothing any more)."""
+    try:
+        text = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return True
+    return text[text.rindex(")") + 2:].startswith("Z")
+
+
+def remove_run_files(run_dir: Path) -> None:
+    """Remove the files sinterflow's launches wrote in run_dir (its launch record lists them)."""
+    run_dir = Path(run_dir)
+    record = _read_launch(run_dir)
+    stop_orphan(run_dir)
+    for name in record.get("files", []):
+        if isinstance(name, str) and "/" not in name and name not in ("", ".", ".."):
+            (run_dir / name).unlink(missing_ok=True)
+    (run_dir / LAUNCH_NAME).unlink(missing_ok=True)
 
 
 def _kill(proc: subprocess.Popen) -> None:

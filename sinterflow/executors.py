@@ -7,6 +7,7 @@ executor never changes them (each pair is independent of its chunk: see simulate
 from __future__ import annotations
 
 import concurrent.futures as cf
+import logging
 import multiprocessing
 import os
 import re
@@ -134,6 +135,8 @@ class DaskExecutor:
             raise ConfigError("the Dask executor needs the 'distributed' package.", field="--executor",
                               fix="pip install 'sinterflow[dask]' (or 'dask[distributed]').") from exc
         self.address = address
+        # distributed logs a lost scheduler as tracebacks; this executor reports it as one paragraph instead
+        logging.getLogger("distributed").setLevel(logging.CRITICAL)
         try:
             self.client = Client(address, timeout=timeout_s)
             self.jobs = max(1, sum(self.client.nthreads().values()))
@@ -167,8 +170,9 @@ class DaskExecutor:
             raise
 
     def _lost(self, exc: BaseException) -> ExecutorError:
+        detail = " ".join(str(exc).split())
         return ExecutorError(f"The Dask scheduler at {self.address} stopped serving this run "
-                             f"({type(exc).__name__}: {exc}). Everything computed so far is kept. Fix: restart "
+                             f"({type(exc).__name__}: {detail}). Everything computed so far is kept. Fix: restart "
                              "the scheduler (or use --executor local) and run the same command with --resume.")
 
     def close(self) -> None:

@@ -167,6 +167,9 @@ def claim_directory(directory: str | Path, command: str, own_names: Iterable[str
     if directory.exists() and not directory.is_dir():
         raise OutputError(f"{directory}: the output path exists and is not a directory.",
                           fix="give --output a new or existing directory.")
+    own_names = set(own_names)
+    if directory.is_dir():
+        _check_ownership(directory, command, own_names, claim=False)  # nothing written into a foreign directory
     try:
         directory.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -174,14 +177,14 @@ def claim_directory(directory: str | Path, command: str, own_names: Iterable[str
     lock = DirectoryLock(directory, command)
     lock.acquire()
     try:
-        _check_ownership(directory, command, set(own_names))
+        _check_ownership(directory, command, own_names, claim=True)
     except BaseException:
         lock.release()
         raise
     return lock
 
 
-def _check_ownership(directory: Path, command: str, own_names: set[str]) -> None:
+def _check_ownership(directory: Path, command: str, own_names: set[str], *, claim: bool) -> None:
     marker = directory / MARKER_NAME
     entries = {p.name for p in directory.iterdir()} - {LOCK_NAME, MARKER_NAME}
     if marker.is_file():
@@ -202,8 +205,9 @@ def _check_ownership(directory: Path, command: str, own_names: set[str]) -> None
         raise OutputError(f"{directory} is not empty and was not created by sinterflow (it holds {shown}); "
                           "sinterflow never writes into, or deletes from, a directory it did not create.",
                           fix="choose a new or empty --output directory.")
-    write_json(marker, {"command": command, "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-                        "note": "this directory was created by sinterflow; it deletes only files it wrote"})
+    if claim:
+        write_json(marker, {"command": command, "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+                            "note": "this directory was created by sinterflow; it deletes only files it wrote"})
 
 
 def _own_temporary(name: str) -> bool:

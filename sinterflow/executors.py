@@ -136,7 +136,9 @@ class DaskExecutor:
                               fix="pip install 'sinterflow[dask]' (or 'dask[distributed]').") from exc
         self.address = address
         # distributed logs a lost scheduler as tracebacks; this executor reports it as one paragraph instead
-        logging.getLogger("distributed").setLevel(logging.CRITICAL)
+        for name in ["distributed", *logging.root.manager.loggerDict]:
+            if name.startswith("distributed"):
+                logging.getLogger(name).setLevel(logging.CRITICAL)
         try:
             self.client = Client(address, timeout=timeout_s)
             self.jobs = max(1, sum(self.client.nthreads().values()))

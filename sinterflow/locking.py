@@ -72,7 +72,7 @@ def _processes_holding(path: Path) -> list[int]:
 def describe(record: dict) -> str:
     """'sinterflow calibrate (pid N on HOST, started T)' from a lock record."""
     if not record.get("command"):
-        return f"a writer ({record['legacy']})" if record.get("legacy") else "another process"
+        return f"an older sinterflow ({record['legacy']})" if record.get("legacy") else "another process"
     return (f"sinterflow {record['command']} (pid {record.get('pid', '?')} on {record.get('host', '?')}, "
             f"started {record.get('started', '?')})")
 

@@ -162,7 +162,7 @@ def test_second_writer_is_refused(tmp_path, engine):
         proc = _run_cli(config, out)
         assert proc.wait(timeout=60) != 0
         err = proc.stderr.read()
-    assert "another calibration" in err and "pid 12345" in err and "Traceback" not in err
+    assert "another writer" in err and "pid 12345" in err and "Traceback" not in err
     assert not (out / "iter_000").exists()
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import csv
+import io
 import json
 from pathlib import Path
 
@@ -9,6 +11,7 @@ import numpy as np
 
 from sinterflow import materials
 from sinterflow.config import DataSet, load_config, read_curve
+from sinterflow.fileio import atomic_write_text, write_json
 from sinterflow.physics import analytic
 
 
@@ -77,12 +80,14 @@ def predict_from_calibration(calibration_dir: Path, data_files: list[Path], outp
                      "points": int(keep.sum()), "calibrated_on": [d["label"] for d in result["data"]]})
     plot_prediction(curves, datasets, output_dir / "prediction.png", rmse=rmse,
                     title=f"{cfg.material} {cfg.state}: prediction from radius alone ({result['formulation']})")
-    lines = ["# sinterflow prediction at the posterior mean of " + str(calibration_dir),
-             "# units: time_s [s], a_over_R [1]", "dataset,time_s,a_over_R"]
+    table = io.StringIO()
+    writer = csv.writer(table, lineterminator="\n")  # quotes a label with a comma, quote or newline
+    writer.writerow(["dataset", "time_s", "a_over_R"])
     for data, curve in zip(datasets, curves):
-        lines += [f"{data.label},{t:.10g},{v:.10g}" for t, v in zip(curve.time_s, curve.neck_ratio)]
-    (output_dir / "prediction.csv").write_text("\n".join(lines) + "\n")
+        writer.writerows([data.label, f"{t:.10g}", f"{v:.10g}"] for t, v in zip(curve.time_s, curve.neck_ratio))
+    atomic_write_text(output_dir / "prediction.csv", "# sinterflow prediction at the posterior mean of "
+                      f"{calibration_dir}\n# units: time_s [s], a_over_R [1]\n" + table.getvalue())
     summary = {"calibration": str(calibration_dir), "formulation": result["formulation"], "parameters": mean,
                "units": {"separation_distance": "m", "fluidity": "1/(Pa s)", "rmse": "1 (a/R)"}, "curves": rows}
-    (output_dir / "prediction.json").write_text(json.dumps(summary, indent=2) + "\n")
+    write_json(output_dir / "prediction.json", summary)
     return summary

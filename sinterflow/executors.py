@@ -135,6 +135,7 @@ class DaskExecutor:
             raise ConfigError("the Dask executor needs the 'distributed' package.", field="--executor",
                               fix="pip install 'sinterflow[dask]' (or 'dask[distributed]').") from exc
         self.address = address
+        self._futures: list = []
         # distributed logs a lost scheduler as tracebacks; this executor reports it as one paragraph instead
         for name in ["distributed", *logging.root.manager.loggerDict]:
             if name.startswith("distributed"):
@@ -155,6 +156,7 @@ class DaskExecutor:
             futures = [self.client.submit(func, task, pure=False) for task in tasks]
         except Exception as exc:
             raise self._lost(exc) from None
+        self._futures = futures
         try:
             for future in as_completed(futures):
                 try:
@@ -176,6 +178,14 @@ class DaskExecutor:
         return ExecutorError(f"The Dask scheduler at {self.address} stopped serving this run "
                              f"({type(exc).__name__}: {detail}). Everything computed so far is kept. Fix: restart "
                              "the scheduler (or use --executor local) and run the same command with --resume.")
+
+    def terminate(self) -> None:
+        """Cancel this run's tasks on the cluster and disconnect."""
+        try:
+            self.client.cancel(list(self._futures))
+        except Exception:
+            pass
+        self.close()
 
     def close(self) -> None:
         """Disconnect from the scheduler (the cluster itself stays up)."""

@@ -7,6 +7,7 @@ import csv
 import fcntl
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -85,6 +86,16 @@ def _one_paragraph(err: str) -> None:
     assert "Traceback" not in err and err.startswith("Error: ") and err.strip().count("\n") == 0, err
 
 
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory, engine) -> tuple[Path, Path]:
+    """(config, directory) of one finished one-iteration calibration, copied by the tests that damage it."""
+    base = tmp_path_factory.mktemp("finished")
+    config = small_config(base, num_samples=4, max_iterations=1, t_end=4.0)
+    code, err = _finish(_cli("calibrate", config, "-o", base / "cal", "--jobs", "1", "--quiet"))
+    assert code == 0, err
+    return config, base / "cal"
+
+
 # ----------------------------------------------------------------------------- directories sinterflow did not create
 
 
@@ -117,12 +128,11 @@ def test_an_output_path_that_is_a_file(tmp_path):
 
 
 @pytest.mark.engine
-def test_restart_if_changed_deletes_only_what_sinterflow_wrote(tmp_path, engine):
+def test_restart_if_changed_deletes_only_what_sinterflow_wrote(tmp_path, finished):
     """--resume --restart-if-changed on a changed config: sinterflow's files are replaced, the user's stay."""
-    config = small_config(tmp_path, num_samples=4, max_iterations=1, t_end=4.0)
-    out = tmp_path / "cal"
-    code, err = _finish(_cli("calibrate", config, "-o", out, "--jobs", "1", "--quiet"))
-    assert code == 0, err
+    config, out = tmp_path / "config.yaml", tmp_path / "cal"
+    shutil.copyfile(finished[0], config)
+    shutil.copytree(finished[1], out)
     before = (out / "iter_000" / "samples.csv").read_text()
     mine = {out / "notes.txt": "top", out / "iter_000" / "my_fit.py": "inside an iteration",
             out / "iter_000" / "simulations" / "keep.json": "{}", out / "prediction" / "mine.dat": "engine dir"}
@@ -282,16 +292,15 @@ def test_engine_dies_with_its_parent(tmp_path, engine):
 
 
 @pytest.mark.engine
-def test_resume_fingerprint_covers_materials_and_overrides(tmp_path, engine, monkeypatch):
+def test_resume_fingerprint_covers_materials_and_overrides(tmp_path, engine, finished, monkeypatch):
     """A changed materials file or --num-samples between runs is refused (no mixing of two models)."""
     from sinterflow import materials
     from sinterflow.calibration.loop import Calibration, Progress
     from sinterflow.config import load_config
     from sinterflow.errors import ConfigError
 
-    config = small_config(tmp_path, num_samples=4, max_iterations=1, t_end=4.0)
-    out = tmp_path / "cal"
-    Calibration(load_config(config), out, engine=engine, progress=Progress(enabled=False)).run()
+    config, out = finished[0], tmp_path / "cal"
+    shutil.copytree(finished[1], out)
     with pytest.raises(ConfigError, match="num_samples"):
         Calibration(load_config(config), out, engine=engine, resume=True, num_samples=5,
                     progress=Progress(enabled=False)).run()
@@ -308,11 +317,11 @@ def test_resume_fingerprint_covers_materials_and_overrides(tmp_path, engine, mon
 
 @pytest.mark.engine
 @pytest.mark.parametrize("damage", ["run.json", "posterior.json", "sample", "samples.json"])
-def test_a_corrupt_state_file_is_named(tmp_path, engine, damage):
-    config = small_config(tmp_path, num_samples=4, max_iterations=1, t_end=4.0)
+def test_a_corrupt_state_file_is_named(tmp_path, finished, damage):
+    """A truncated state file of a calibration directory: one paragraph naming it and the fix, no traceback."""
+    config, original = finished
     out = tmp_path / "cal"
-    code, err = _finish(_cli("calibrate", config, "-o", out, "--jobs", "1", "--quiet"))
-    assert code == 0, err
+    shutil.copytree(original, out)
     path = {"run.json": out / "run.json", "posterior.json": out / "iter_000" / "posterior.json",
             "sample": out / "iter_000" / "simulations" / "sample_0002.json",
             "samples.json": out / "iter_000" / "samples.json"}[damage]
@@ -428,8 +437,6 @@ def test_sigkill_of_the_parent_leaves_no_process_and_resumes(tmp_path, reference
 @pytest.fixture
 def dask_cluster_procs(tmp_path):
     """A real Dask scheduler and one worker on 127.0.0.1: (address, scheduler process, worker process)."""
-    import shutil
-
     import distributed  # noqa: F401  (the 'dask' extra, part of the dev install)
     scheduler_file = tmp_path / "scheduler.json"
     env = {**os.environ, "DASK_DISTRIBUTED__WORKER__DAEMON": "False"}

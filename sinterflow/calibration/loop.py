@@ -327,6 +327,12 @@ class Calibration:
                 stop = {"criterion": "max_iterations", "detail": f"{self.settings.max_iterations} iterations run"}
             result = self._finish(summaries, stop, time.perf_counter() - started)
             return result
+        except BaseException:
+            # stop the workers (and their engines) before the lock is released to a possible next writer
+            stop = getattr(self.executor, "terminate", None)
+            if stop is not None:
+                stop()
+            raise
         finally:
             self._release()
 

@@ -47,7 +47,8 @@ def holder_record() -> dict:
 
 def holder_alive(record: dict) -> bool | None:
     """True/False when the recorded holder runs on this host (pid and start time match), None if unknown."""
-    if record.get("host") != socket.gethostname() or not isinstance(record.get("pid"), int):
+    if (record.get("host") != socket.gethostname() or not isinstance(record.get("pid"), int)
+            or not Path("/proc/self/stat").is_file()):
         return None
     ticks = process_start_ticks(record["pid"])
     return ticks is not None and (record.get("start_ticks") is None or ticks == record["start_ticks"])

@@ -335,6 +335,23 @@ def test_a_corrupt_state_file_is_named(tmp_path, finished, damage):
 
 
 @pytest.mark.engine
+def test_iterations_without_run_json_are_not_trusted(tmp_path, finished):
+    """A calibration directory whose run.json is gone: refused (it cannot be checked), then restarted on request."""
+    config, original = finished
+    out = tmp_path / "cal"
+    shutil.copytree(original, out)
+    (out / "run.json").unlink()
+    code, err = _finish(_cli("calibrate", config, "-o", out, "--jobs", "1", "--quiet", "--resume"))
+    assert code == 2 and "no run.json" in err
+    _one_paragraph(err)
+    before = (out / "iter_000" / "posterior.json").stat().st_mtime_ns
+    code, err = _finish(_cli("calibrate", config, "-o", out, "--jobs", "1", "--quiet", "--resume",
+                             "--restart-if-changed"))
+    assert code == 0, err
+    assert (out / "run.json").is_file() and (out / "iter_000" / "posterior.json").stat().st_mtime_ns != before
+
+
+@pytest.mark.engine
 def test_repeated_labels_and_labels_with_commas(tmp_path, engine):
     """Two data sets with one label stay two entries; a comma or newline in a label survives prediction.csv."""
     label = 'Exp 91D, virgin\n"first" run'

@@ -144,6 +144,14 @@ class CalibrationStore:
                                   "mix results.", path=self.directory, field="--resume",
                                   fix="resume with the same config, materials, data, settings and engine, or use "
                                       "a new --output (or add --restart-if-changed to start afresh here).")
+        if not run_file.is_file() and any(ITER_DIR.fullmatch(p.name) for p in self.directory.iterdir()):
+            if not restart_if_changed:
+                raise ConfigError("holds calibration iterations but no run.json, so it cannot be checked against "
+                                  "this config.", path=self.directory, field="--output",
+                                  fix="restore run.json, or choose another --output (or add --resume "
+                                      "--restart-if-changed to start afresh here).")
+            say(f"{self.directory}: no run.json; starting afresh")
+            self.remove_own_files()
         if not run_file.is_file():
             write_json(run_file, {**fingerprint, **run_info, "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")})
             if config_path:

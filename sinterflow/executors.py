@@ -43,13 +43,13 @@ def run_chunk(task: dict) -> dict:
 
 
 def _worker_init() -> None:
-    """In each local worker: die with the parent, stop cleanly on SIGTERM, leave Ctrl-C to the parent.
-
-    Workers are spawned (not forked), so they inherit no open file of the parent, in particular not the
-    output directory's lock: the lock is released the moment the parent ends, however it ends.
+    """In each local worker: drop the parent's locks, die with the parent, stop cleanly on SIGTERM, leave
+    Ctrl-C to the parent (so the output directory's lock is released the moment the parent ends, however it ends).
     """
     from sinterflow.engine.run import PR_SET_PDEATHSIG
+    from sinterflow.locking import close_inherited_locks
 
+    close_inherited_locks()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, _exit_on_signal)
     try:
@@ -63,8 +63,14 @@ def _worker_init() -> None:
 
 
 def _exit_on_signal(signum, frame) -> None:
-    # SystemExit unwinds the running chunk: run_deck kills its engine's process group on the way out
-    raise SystemExit(128 + signum)
+    # A worker writes no result file (the parent does), so it can end at once: its engines first.  (An
+    # exception would not do: the pool's worker loop catches it and waits for the next task.)
+    from sinterflow.engine.run import kill_running_engines
+    from sinterflow.fileio import remove_pending_temporaries
+
+    kill_running_engines()
+    remove_pending_temporaries()
+    os._exit(128 + signum)
 
 
 class LocalExecutor:
@@ -76,7 +82,7 @@ class LocalExecutor:
         self.jobs = max(1, int(jobs))
         self._pool = None
         if self.jobs > 1:
-            self._pool = cf.ProcessPoolExecutor(max_workers=self.jobs, mp_context=multiprocessing.get_context("spawn"),
+            self._pool = cf.ProcessPoolExecutor(max_workers=self.jobs, mp_context=multiprocessing.get_context("fork"),
                                                 initializer=_worker_init)
 
     def run(self, func: Callable[[dict], dict], tasks: Iterable[dict]) -> Iterator[dict]:

@@ -29,22 +29,38 @@ def output_error(path: Path, exc: OSError) -> OutputError:
                        fix="free space or choose a writable --output; everything already written is kept.")
 
 
+_PENDING: set[str] = set()  # temporaries being written now (removed by a signal handler that must exit at once)
+
+
+def remove_pending_temporaries() -> None:
+    """Remove the temporaries of writes in progress (for a process about to end without unwinding)."""
+    for tmp in list(_PENDING):
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+    _PENDING.clear()
+
+
 def atomic_write_text(path: str | Path, text: str) -> None:
     """Write text so that the file is either complete (fsynced, then renamed into place) or unchanged."""
     path = Path(path)
     tmp = None
     try:
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        _PENDING.add(tmp)
         with os.fdopen(fd, "w") as handle:
             handle.write(text)
             handle.flush()
             os.fsync(handle.fileno())
         os.replace(tmp, path)
+        _PENDING.discard(tmp)
         tmp = None
     except OSError as exc:
         raise output_error(path, exc) from None
     finally:
         if tmp is not None:
+            _PENDING.discard(tmp)
             try:
                 os.unlink(tmp)
             except OSError:

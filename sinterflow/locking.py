@@ -1,7 +1,7 @@
 """One writer per output directory: an exclusive lock that dies with its holder, and a claim on the directory.
 
-The lock is `flock` on DIR/.lock, opened close-on-exec and never handed to worker processes (they are
-spawned, not forked: see executors.py), so it is held by exactly one process and released by the kernel
+The lock is `flock` on DIR/.lock, opened close-on-exec (engines never inherit it) and closed first thing
+in forked worker processes (executors.py), so it is held by exactly one process and released by the kernel
 the moment that process ends, however it ends (kill -9 included): a lock whose holder is gone is simply
 free and is taken over.  The lock file records pid, host and the holder's start time so that the message
 names the writer, and a pid reused by an unrelated process is not mistaken for it.
@@ -26,6 +26,20 @@ from sinterflow.fileio import output_error, write_json
 
 LOCK_NAME = ".lock"
 MARKER_NAME = ".sinterflow.json"
+_HELD: set[int] = set()  # descriptors of the locks this process holds
+
+
+def close_inherited_locks() -> None:
+    """In a forked child: close the lock descriptors inherited from the parent, so that only it holds them.
+
+    (Closing, not unlocking: flock belongs to the shared open file, and the parent keeps it.)
+    """
+    for fd in list(_HELD):
+        try:
+            os.close(fd)
+        except OSError:
+            pass
+    _HELD.clear()
 
 
 def process_start_ticks(pid: int) -> int | None:
@@ -112,6 +126,7 @@ class DirectoryLock:
             os.close(fd)
             raise output_error(self.path, exc) from None
         self._fd = fd
+        _HELD.add(fd)
 
     def _busy(self, record: dict) -> OutputError:
         name = describe(record) if record else "another process"
@@ -129,6 +144,7 @@ class DirectoryLock:
     def release(self) -> None:
         """Give the lock up (the lock file stays: removing it would race with a new holder)."""
         if self._fd is not None:
+            _HELD.discard(self._fd)
             try:
                 fcntl.flock(self._fd, fcntl.LOCK_UN)
             finally:

@@ -409,6 +409,13 @@ def _start_and_catch_engines(config: Path, out: Path, *extra) -> tuple[subproces
     _wait_for(lambda: any((out / "iter_001" / "engine").glob("chunk_*/.launch.json")))
     family = _descendants(proc.pid)
     assert any("lmp" in cmd or "liggghts" in cmd.lower() for _, cmd in family.values()), family
+    lock = os.path.realpath(out / ".lock")
+    for pid in family:  # only the calibrate process itself holds the output directory's lock
+        try:
+            links = [os.readlink(fd) for fd in Path(f"/proc/{pid}/fd").iterdir()]
+        except OSError:
+            continue
+        assert lock not in links, f"process {pid} ({family[pid][1]}) holds the lock"
     return proc, family
 
 

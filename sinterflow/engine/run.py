@@ -21,6 +21,7 @@ LOG_NAME = "log.liggghts"
 SCREEN_NAME = "engine.out"
 LAUNCH_NAME = ".launch.json"    # this run directory's launch: engine pid, deck, outputs (all written by sinterflow)
 PR_SET_PDEATHSIG = 1            # linux/prctl.h
+_RUNNING: set[int] = set()      # process groups of the engines this process is running now
 
 
 @dataclass(frozen=True)
@@ -65,6 +66,7 @@ def run_deck(engine: Engine, run_dir: Path, deck_name: str, *, timeout_s: float,
         except OSError as exc:
             raise EngineError(f"The engine {engine.path} could not be started ({exc}).", run_dir=run_dir,
                               fix="run `sinterflow engine build`, or correct SINTERFLOW_LIGGGHTS.") from exc
+        _RUNNING.add(proc.pid)
         try:
             _record_launch(run_dir, proc.pid, deck_name, outputs)
             returncode = proc.wait(timeout=timeout_s)
@@ -76,6 +78,8 @@ def run_deck(engine: Engine, run_dir: Path, deck_name: str, *, timeout_s: float,
         except BaseException:
             _kill(proc)
             raise
+        finally:
+            _RUNNING.discard(proc.pid)
     wall = time.perf_counter() - started
     if returncode != 0:
         how = f"was killed by signal {-returncode}" if returncode < 0 else f"exited with code {returncode}"
@@ -172,6 +176,15 @@ def remove_run_files(run_dir: Path) -> None:
         if isinstance(name, str) and "/" not in name and name not in ("", ".", ".."):
             (run_dir / name).unlink(missing_ok=True)
     (run_dir / LAUNCH_NAME).unlink(missing_ok=True)
+
+
+def kill_running_engines() -> None:
+    """Kill the process group of every engine this process is running (from a signal handler)."""
+    for pgid in list(_RUNNING):
+        try:
+            os.killpg(pgid, signal.SIGKILL)
+        except (ProcessLookupError, PermissionError):
+            pass
 
 
 def _kill(proc: subprocess.Popen) -> None:

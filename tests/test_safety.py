@@ -288,6 +288,22 @@ def test_engine_dies_with_its_parent(tmp_path, engine):
     assert _wait_gone({pid: (ticks, "engine")}, timeout=5) == []
 
 
+@pytest.mark.engine
+def test_sigterm_of_simulate_stops_its_engine(tmp_path, engine):
+    """SIGTERM to `simulate` while the engine runs: exit 143, the engine gone, no curve, no temporary."""
+    out = tmp_path / "sim"
+    proc = _cli("simulate", CONFIG, "-o", out, "--t-end", "400")
+    _wait_for(lambda: (out / ".launch.json").is_file())
+    pid = json.loads((out / ".launch.json").read_text())["pid"]
+    ticks = process_start_ticks(pid)
+    proc.send_signal(signal.SIGTERM)
+    code, err = _finish(proc, timeout=30)
+    assert code == 143 and "Terminated" in err and "Traceback" not in err, err
+    assert _wait_gone({pid: (ticks, "engine")}, timeout=5) == []
+    assert not (out / "curve.csv").exists() and not (out / "summary.json").exists()
+    assert not list(out.rglob("*.tmp"))
+
+
 # ----------------------------------------------------------------------------- the calibration store
 
 

@@ -42,7 +42,7 @@ def run_chunk(task: dict) -> dict:
     }
 
 
-def _worker_init() -> None:
+def _worker_init(parent: int) -> None:
     """In each local worker: drop the parent's locks, die with the parent, stop cleanly on SIGTERM, leave
     Ctrl-C to the parent (so the output directory's lock is released the moment the parent ends, however it ends).
     """
@@ -58,8 +58,8 @@ def _worker_init() -> None:
         ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
     except (OSError, AttributeError):
         pass
-    if os.getppid() == 1:  # the parent is already gone
-        raise SystemExit(1)
+    if os.getppid() != parent:  # the parent died before the death signal was armed
+        os._exit(1)
 
 
 def _exit_on_signal(signum, frame) -> None:
@@ -80,19 +80,22 @@ class LocalExecutor:
 
     def __init__(self, jobs: int = 1):
         self.jobs = max(1, int(jobs))
-        self._pool = None
-        if self.jobs > 1:
+        self._pool: cf.ProcessPoolExecutor | None = None
+
+    def _workers(self) -> cf.ProcessPoolExecutor:
+        if self._pool is None:  # started on first use, and again after terminate()
             self._pool = cf.ProcessPoolExecutor(max_workers=self.jobs, mp_context=multiprocessing.get_context("fork"),
-                                                initializer=_worker_init)
+                                                initializer=_worker_init, initargs=(os.getpid(),))
+        return self._pool
 
     def run(self, func: Callable[[dict], dict], tasks: Iterable[dict]) -> Iterator[dict]:
         """Yield results as tasks complete."""
         tasks = list(tasks)
-        if self._pool is None:
+        if self.jobs == 1:
             for task in tasks:
                 yield func(task)
             return
-        futures = [self._pool.submit(func, task) for task in tasks]
+        futures = [self._workers().submit(func, task) for task in tasks]
         try:
             for future in cf.as_completed(futures):
                 try:

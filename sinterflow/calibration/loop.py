@@ -136,7 +136,7 @@ class Calibration:
     # ------------------------------------------------------------------ set-up and locking
 
     def _fingerprint(self) -> dict:
-        return fingerprint(self.config, self.settings, self.formulation, self.names, self.engine,
+        return fingerprint(self.config, self.settings, self.formulation, self.boxes, self.engine,
                            _settings_dict(self.settings))
 
     def _prepare(self) -> None:

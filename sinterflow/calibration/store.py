@@ -51,7 +51,7 @@ def _canonical(value) -> bytes:
     return json.dumps(value, sort_keys=True, default=str).encode()
 
 
-def fingerprint(config, settings, formulation: str, names: list[str], engine, settings_dict: dict) -> dict:
+def fingerprint(config, settings, formulation: str, boxes, engine, settings_dict: dict) -> dict:
     """Every input a calibration's result depends on, as hashes and values (compared key by key on resume)."""
     from sinterflow import materials
 
@@ -59,7 +59,9 @@ def fingerprint(config, settings, formulation: str, names: list[str], engine, se
     material_files = [Path(p) for p in (getattr(config, "materials_files", None)
                                         or [getattr(config, "materials_file", None) or materials.MATERIALS_FILE])]
     code = b"".join((Path(__file__).parent / name).read_bytes() for name in FILTER_CODE)
-    base_pairs = [config.pair(radius=d.radius, formulation=formulation).to_dict() for d in settings.data]
+    names = [b.name for b in boxes]
+    corner = {b.name: b.param_min for b in boxes}
+    base_pairs = [config.pair(radius=d.radius, formulation=formulation, **corner).to_dict() for d in settings.data]
     for pair in base_pairs:
         for name in names:
             pair.pop(name, None)  # the calibrated parameters vary per sample

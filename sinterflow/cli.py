@@ -45,14 +45,15 @@ def user_errors(func):
 
 
 @contextlib.contextmanager
-def claimed(output: Path, command: str, own_names: tuple[str, ...], previous_results: tuple[str, ...] = ()):
+def claimed(output: Path, command: str, own_names: tuple[str, ...], previous_results: tuple[str, ...] = (),
+            signature: tuple[str, ...] = ()):
     """Hold OUTPUT for one command (one writer, a directory sinterflow created); its old results removed first.
 
     A failed run therefore never leaves an earlier run's curve that would look like its result.
     """
     from sinterflow.locking import claim_directory
 
-    lock = claim_directory(output, command, own_names)
+    lock = claim_directory(output, command, own_names, signature)
     try:
         for name in previous_results:
             (Path(output) / name).unlink(missing_ok=True)
@@ -146,7 +147,8 @@ def simulate(config: Path, output: Path, radius, fluidity, separation_distance, 
     params = cfg.pair(**_overrides(radius, fluidity, separation_distance, formulation))
     found = find_engine(engine_path)
     results = ("summary.json", "curve.csv", "curve.png", "curve.pdf", "curve.svg")
-    with claimed(output, "simulate", (*results, DECK_NAME, DUMP_NAME, LOG_NAME, SCREEN_NAME, LAUNCH_NAME), results):
+    with claimed(output, "simulate", (*results, DECK_NAME, DUMP_NAME, LOG_NAME, SCREEN_NAME, LAUNCH_NAME), results,
+                 signature=("summary.json", DECK_NAME)):
         _, summary = simulate_to_dir(params, output, t_end=t_end or cfg.t_end, output_interval=cfg.output_interval,
                                      engine=found, timeout_s=timeout or cfg.timeout_s,
                                      config={"file": str(cfg.path), "content": cfg.raw})
@@ -176,7 +178,8 @@ def batch(config: Path, table: Path, output: Path, formulation, t_end, engine_pa
     cfg = load_config(config)
     rows = read_parameter_table(table)
     found = find_engine(engine_path)
-    with claimed(output, "batch", ("batch.json", "curves.csv", "engine"), ("batch.json", "curves.csv")):
+    with claimed(output, "batch", ("batch.json", "curves.csv", "engine"), ("batch.json", "curves.csv"),
+                 signature=("batch.json", "engine")):
         summary = run_table(cfg, rows, output, formulation=formulation, t_end=t_end, engine=found)
     click.echo(f"{output}: {len(rows)} parameter sets in {summary['engine_launches']} engine launch(es), "
                f"{summary['wall_time_s']:.2f} s")
@@ -289,7 +292,7 @@ def predict(calibration_dir: Path, data, output: Path, engine_path) -> None:
                           fix="run `sinterflow calibrate` into it first.")
     found = find_engine(engine_path)
     results = ("prediction.json", "prediction.csv", "prediction.png")
-    with claimed(output, "predict", (*results, "engine"), results):
+    with claimed(output, "predict", (*results, "engine"), results, signature=("prediction.json", "engine")):
         summary = predict_from_calibration(calibration_dir, list(data), output, engine=found)
     for row in summary["curves"]:
         click.echo(f"{row['label']}: R = {row['radius_m'] * 1e6:.4g} µm, RMSE {row['rmse']:.4f}")

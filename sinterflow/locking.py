@@ -174,19 +174,22 @@ def _read_record(fd: int) -> dict:
     return {"command": None, "legacy": text} if text else {}
 
 
-def claim_directory(directory: str | Path, command: str, own_names: Iterable[str] = ()) -> DirectoryLock:
+def claim_directory(directory: str | Path, command: str, own_names: Iterable[str] = (),
+                    signature: Iterable[str] = ()) -> DirectoryLock:
     """Create or reuse an output directory for `command`: lock it, refuse one that sinterflow did not create.
 
-    own_names are the top-level names the command itself writes (a directory holding only those, from a
-    sinterflow older than the marker file, is accepted).  Returns the held lock; the caller releases it.
+    own_names are the top-level names the command itself writes: a directory without the marker (from a
+    sinterflow older than it) is accepted when it holds only those, among them one of `signature` (the
+    file that proves a finished or started run, e.g. run.json).  Returns the held lock; the caller releases it.
     """
     directory = Path(directory)
     if directory.exists() and not directory.is_dir():
         raise OutputError(f"{directory}: the output path exists and is not a directory.",
                           fix="give --output a new or existing directory.")
-    own_names = set(own_names)
+    own_names, signature = set(own_names), set(signature)
     if directory.is_dir():
-        _check_ownership(directory, command, own_names, claim=False)  # nothing written into a foreign directory
+        # checked before the lock file is created: nothing is written into a foreign directory
+        _check_ownership(directory, command, own_names, signature, claim=False)
     try:
         directory.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -194,14 +197,15 @@ def claim_directory(directory: str | Path, command: str, own_names: Iterable[str
     lock = DirectoryLock(directory, command)
     lock.acquire()
     try:
-        _check_ownership(directory, command, own_names, claim=True)
+        _check_ownership(directory, command, own_names, signature, claim=True)
     except BaseException:
         lock.release()
         raise
     return lock
 
 
-def _check_ownership(directory: Path, command: str, own_names: set[str], *, claim: bool) -> None:
+def _check_ownership(directory: Path, command: str, own_names: set[str], signature: set[str], *,
+                     claim: bool) -> None:
     marker = directory / MARKER_NAME
     entries = {p.name for p in directory.iterdir()} - {LOCK_NAME, MARKER_NAME}
     if marker.is_file():
@@ -216,7 +220,10 @@ def _check_ownership(directory: Path, command: str, own_names: set[str], *, clai
             raise OutputError(f"{directory} holds the results of `sinterflow {record['command']}`, not of "
                               f"`sinterflow {command}`.", fix="choose another --output for this command.")
         return
-    foreign = sorted(n for n in entries if n not in own_names and not _own_temporary(n))
+    entries = {n for n in entries if not _own_temporary(n)}
+    foreign = sorted(n for n in entries if n not in own_names)
+    if not foreign and entries and signature and not entries & signature:
+        foreign = sorted(entries)  # names sinterflow uses, but not a directory of one of its runs
     if foreign:
         shown = ", ".join(foreign[:5]) + (", ..." if len(foreign) > 5 else "")
         raise OutputError(f"{directory} is not empty and was not created by sinterflow (it holds {shown}); "

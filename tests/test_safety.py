@@ -118,6 +118,19 @@ def test_a_foreign_non_empty_directory_is_refused(tmp_path, command):
     assert (out / "notes.txt").read_text() == "my notes" and (out / "summary.json").read_text() == "{}"
 
 
+@pytest.mark.parametrize("command,name", [("calibrate", "config.yaml"), ("simulate", "curve.csv")])
+def test_a_user_file_with_a_name_sinterflow_uses_is_not_taken_for_its_own(tmp_path, command, name):
+    """A directory holding only a user's file that happens to bear one of sinterflow's names is refused."""
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / name).write_text("the user's")
+    args = ["calibrate", small_config(tmp_path)] if command == "calibrate" else ["simulate", CONFIG]
+    code, err = _finish(_cli(*args, "--output", out), timeout=60)
+    assert code == 5 and "not created by sinterflow" in err
+    _one_paragraph(err)
+    assert [p.name for p in out.iterdir()] == [name] and (out / name).read_text() == "the user's"
+
+
 def test_an_output_path_that_is_a_file(tmp_path):
     target = tmp_path / "file"
     target.write_text("x")

@@ -116,7 +116,7 @@ class CalibrationStore:
              config_path: Path | None, say=print) -> None:
         """Lock the directory, check it against the fingerprint, start afresh or continue; writes run.json."""
         own = {*TOP_FILES, "prediction", *(f"iter_{k:03d}" for k in range(1000))}
-        self.lock = claim_directory(self.directory, "calibrate", own)
+        self.lock = claim_directory(self.directory, "calibrate", own, signature=(RUN_FILE,))
         try:
             self._open(fingerprint, run_info, resume, restart_if_changed, config_path, say)
         except BaseException:

@@ -557,8 +557,8 @@ def _calibration(sec: Section, config_path: Path, *, need_data: bool = True) -> 
         if labels.count(label) > 1:
             raise data_node.error(f"two measured curves share the label '{label}'.",
                                   fix="give each entry its own 'label:'.")
-        if any(ch in label for ch in ",\n\r\"") or not label.strip():
-            raise data_node.error(f"the label {label!r} is empty or holds a comma, quote or line break.",
+        if any(ch in label for ch in "\n\r") or not label.strip():
+            raise data_node.error(f"the label {label!r} is empty or holds a line break.",
                                   fix="give the entry a plain 'label:' (letters, digits, _ - . and spaces).")
     params_node = sec.get("parameters")
     if params_node is None:

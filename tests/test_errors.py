@@ -597,11 +597,11 @@ def test_output_path_that_is_a_file(run_cli, tmp_path, engine):
 
 
 def test_duplicate_or_unsafe_calibration_labels(run_cli, tmp_path):
-    text = VIRGIN.replace("      radius: 32.1e-6\n", "      radius: 32.1e-6\n      label: \"a,b\"\n", 1)
+    text = VIRGIN.replace("      radius: 32.1e-6\n", "      radius: 32.1e-6\n      label: \"a\\nb\"\n", 1)
     config = calibration_config(tmp_path, replace=None)
     config.write_text(re.sub(r"(- file: )\S+", r"\1data/curve.csv", text, count=1))
     assert_clear_error(run_cli("calibrate", config, "--output", tmp_path / "cal", env=no_engine(tmp_path)),
-                       "comma", field="calibration.data")
+                       "line break", field="calibration.data")
 
 
 # ----------------------------------------------------------------------------- a full or read-only disk

@@ -381,12 +381,13 @@ def test_iterations_without_run_json_are_not_trusted(tmp_path, finished):
 
 
 @pytest.mark.engine
-def test_repeated_labels_and_labels_with_commas(tmp_path, engine):
-    """Two data sets with one label stay two entries; a comma or newline in a label survives prediction.csv."""
-    label = 'Exp 91D, virgin\n"first" run'
+def test_labels_with_commas_and_quotes(tmp_path, engine):
+    """Labels with a comma or a quote survive calibration.json and prediction.csv (repeated labels
+    are refused by the config reader, see test_errors)."""
+    first, second = 'Exp 91D, virgin "first" run', "Exp 91D, again"
     raw = yaml.safe_load(CONFIG.read_text())
     raw["t_end"] = 4.0
-    raw["calibration"]["data"] = [{"file": str(EXP91D), "label": label}, {"file": str(EXP91D), "label": label}]
+    raw["calibration"]["data"] = [{"file": str(EXP91D), "label": first}, {"file": str(EXP91D), "label": second}]
     raw["calibration"].update({"num_samples": 4, "max_iterations": 1})
     config = tmp_path / "labels.yaml"
     config.write_text(yaml.safe_dump(raw))
@@ -394,12 +395,12 @@ def test_repeated_labels_and_labels_with_commas(tmp_path, engine):
     code, err = _finish(_cli("calibrate", config, "-o", out, "--jobs", "1", "--quiet"))
     assert code == 0, err
     result = json.loads((out / "calibration.json").read_text())
-    assert list(result["rmse"]) == [label, label + " #2"]
-    assert result["rmse"][label] == result["rmse"][label + " #2"]  # the same curve twice
+    assert list(result["rmse"]) == [first, second]
+    assert result["rmse"][first] == result["rmse"][second]  # the same curve twice
     with open(out / "prediction.csv", newline="") as handle:
         rows = list(csv.reader(line for line in handle if not line.startswith("#")))
     assert rows[0] == ["dataset", "time_s", "a_over_R"]
-    assert {r[0] for r in rows[1:]} == {label, label + " #2"} and all(len(r) == 3 for r in rows)
+    assert {r[0] for r in rows[1:]} == {first, second} and all(len(r) == 3 for r in rows)
 
 
 # ----------------------------------------------------------------------------- executors

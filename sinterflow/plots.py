@@ -142,3 +142,32 @@ def plot_prediction(curves, datasets, path: Path, *, rmse: dict, title: str = ""
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
+
+
+def plot_particle_run(run, path: Path) -> None:
+    """Many-particle run: every contact's a/R against t (with the mean) and the edge lengths' shrinkage."""
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(11, 4.5), dpi=120)
+    c = run.contacts
+    ratio = np.where(c.in_contact, run.neck_ratio, np.nan)
+    shown = np.linspace(0, len(ratio) - 1, min(len(ratio), 300)).astype(int) if len(ratio) else []
+    for m in shown:
+        ax.plot(run.time_s, ratio[m], color="0.6", lw=0.5)
+    with np.errstate(all="ignore"):
+        mean = np.nanmean(ratio, axis=0)
+    ax.plot(run.time_s, mean, "k-", lw=1.8, label=f"mean of {len(ratio)} contacts")
+    ax.set_xlabel("time t [s]")
+    ax.set_ylabel("neck ratio a/D = sqrt(δ/D) [-] (a/R for equal spheres)")
+    ax.set_title(f"{len(run.particles)} particles ({run.particles.source})", fontsize=9)
+    ax.legend(loc="lower right", fontsize=8)
+    ax.grid(alpha=0.3)
+    lengths = run.edge_lengths()
+    for axis, name in enumerate("xyz"):
+        if not run.particles.periodic[axis] and lengths[0, axis] > 0:
+            bx.plot(run.time_s, 100.0 * (lengths[0, axis] - lengths[:, axis]) / lengths[0, axis], label=name)
+    bx.set_xlabel("time t [s]")
+    bx.set_ylabel("linear shrinkage (L0 - L)/L0 [%] (centre extent)")
+    bx.legend(loc="lower right", fontsize=8)
+    bx.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)

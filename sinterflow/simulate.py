@@ -1,198 +1,54 @@
-"""Pair simulations on the engine: one deck for many parameter sets, parsed into neck-growth curves.
+"""Simulations on the engine: pairs (many parameter sets in one deck) and particle sets (any contacts).
 
 `simulate_many` is the batch API: parameter sets that share a time grid run as independent pairs
 in one deck (one engine launch), each pair with its own atom type and its own parameters; the
-pairs never touch, so each curve is bitwise the curve of a run on its own.
+pairs never touch, so each curve is bitwise the curve of a run on its own. `simulate_particles` runs N
+particles of any radii in one deck, every contact on its own history (sinterflow.decks.particles).
 """
 
 from __future__ import annotations
 
 import importlib
+import inspect
 import json
 import math
 import shutil
 import tempfile
 import threading
 import time
-from dataclasses import dataclass, field
+from collections.abc import Callable
 from pathlib import Path
 
-import jinja2
 import numpy as np
 
-from sinterflow.engine.dump import read_local_dump
+from sinterflow.contacts import ParticleRun, write_particle_results
+from sinterflow.curve import CURVE_COLUMNS, Curve, crossing_time, regime_start_time, write_curve_csv
+from sinterflow.decks import pairs as pairs_deck
+from sinterflow.decks import particles as particles_deck
+from sinterflow.decks.pairs import DECK_NAME, DUMP_NAME, render_deck
+from sinterflow.decks.particles import ParticleSet
+from sinterflow.engine.dump import CONTACT_VALUES
 from sinterflow.engine.profile import Engine, find_engine
 from sinterflow.engine.run import LOG_NAME, run_deck
-from sinterflow.errors import EngineError
+from sinterflow.errors import ConfigError, EngineError
 from sinterflow.fileio import atomic_write_text
-from sinterflow.paths import TEMPLATES_DIR
 from sinterflow.physics.parameters import PairParameters, time_grid
 
-DECK_TEMPLATE = "pairs.in.j2"
-DECK_NAME = "in.pairs"
-DUMP_NAME = "contacts.dump"
-INITIAL_OVERLAP = 1e-5  # centres at +-(1 - 1e-5) R (spec 4)
-MERGED_FRACTION = 1.0 - 1e-6  # full merging: delta_p >= (1 - 1e-6) delta_f
-
-
-@dataclass
-class Curve:
-    """A simulated neck-growth curve of one pair (SI units)."""
-
-    params: PairParameters
-    time_s: np.ndarray
-    neck_ratio: np.ndarray          # a/R
-    regime: np.ndarray              # 1 adhesive, 2 visco-elastic, 3 viscous
-    plastic_overlap: np.ndarray     # delta_p [m]
-    normal_force: np.ndarray        # f_n = f_e - gamma_n v_n [N] (without the constant adhesion)
-    overlap: np.ndarray             # delta [m]
-    in_contact: np.ndarray
-    dt: float
-    steps: int
-    info: dict = field(default_factory=dict)
-
-    @property
-    def contact_radius(self) -> np.ndarray:
-        """a [m]."""
-        return self.neck_ratio * self.params.radius
-
-    @property
-    def sintering_stress(self) -> np.ndarray:
-        """sigma_t = k_s gamma with k_s = 2R / a^2 [Pa] (paper eq. 19); NaN without contact."""
-        a = self.contact_radius
-        with np.errstate(divide="ignore"):
-            return np.where(a > 0, self.params.surface_tension * 2.0 * self.params.radius / np.where(a > 0, a, 1.0)**2,
-                            np.nan)
-
-    @property
-    def fluid_limit_overlap(self) -> float:
-        """delta_f [m] (spec 2 step 1)."""
-        p = self.params
-        k2 = p.unloading_ratio
-        factor = k2 / (k2 - 1.0) if p.fluid_limit == "reference" else 1.0
-        return factor * p.plasticity_depth * p.radius
-
-    def regime_thresholds(self) -> dict[int, float]:
-        """a/R at which regimes 2 and 3 begin (spec 3a: rho = 2 a/R for equal spheres; spec 3b: a0, a_vis)."""
-        p = self.params
-        r_star = p.radius / 2.0
-        if p.formulation == "reference":
-            rho0 = (9.0 * math.pi * p.compliance * p.surface_tension / r_star) ** (1.0 / 3.0)
-            rho_vis = (63.0 * math.pi**3) ** 0.2 * (p.separation_distance / (4.0 * r_star)) ** 0.4
-            return {2: rho0 / 2.0, 3: rho_vis / 2.0}
-        from sinterflow.physics import analytic
-
-        a0 = analytic.jkr_neck_ratio(p.radius, p.compliance, p.surface_tension)
-        _, a_vis = analytic.viscous_transition(p.radius, p.fluidity, p.separation_distance, p.surface_tension)
-        return {2: a0, 3: max(a_vis, a0)}
-
-    def characteristic_times(self) -> dict:
-        """Regime-change times, the time a/R reaches 1.0, full merging and the plateau (spec 5)."""
-        t, y, regime = self.time_s, self.neck_ratio, self.regime
-        out: dict = {"time_resolution_s": float(t[1] - t[0]) if len(t) > 1 else None}
-        # The regime changes happen at known neck ratios (spec 3): locate them between outputs by
-        # interpolating a/R, and keep the first output in each regime as well.
-        thresholds = self.regime_thresholds()
-        for name, r in (("t_viscoelastic", 2), ("t_vis", 3)):
-            hits = np.nonzero(regime >= r)[0]
-            out[f"{name}_first_output_s"] = float(t[hits[0]]) if len(hits) else None
-            out[f"{name}_s"] = regime_start_time(t, y, thresholds[r]) if len(hits) else None
-        out["neck_ratio_at_t_vis"] = thresholds[3] if out["t_vis_s"] is not None else None
-        out["t_neck_ratio_1_s"] = crossing_time(t, y, 1.0)
-        merged = np.nonzero(self.plastic_overlap >= MERGED_FRACTION * self.fluid_limit_overlap)[0]
-        out["t_full_merging_s"] = float(t[merged[0]]) if len(merged) else None
-        out["final_neck_ratio"] = float(y[-1])
-        out["max_neck_ratio"] = float(np.max(y))
-        return out
-
-
-def regime_start_time(t: np.ndarray, y: np.ndarray, level: float) -> float | None:
-    """When y reaches a regime's starting level: the previous regime's power law a ~ t^n, fitted on the two
-    outputs before the crossing, extrapolated to the level (exact while that regime holds)."""
-    above = np.nonzero(y >= level)[0]
-    if not len(above):
-        return None
-    k = above[0]
-    if k >= 3 and y[k - 2] > 0 and y[k - 1] > y[k - 2]:
-        exponent = math.log(y[k - 1] / y[k - 2]) / math.log(t[k - 1] / t[k - 2])
-        estimate = t[k - 1] * (level / y[k - 1]) ** (1.0 / exponent)
-        return float(min(max(estimate, t[k - 1]), t[k]))
-    return crossing_time(t, y, level)
-
-
-def crossing_time(t: np.ndarray, y: np.ndarray, level: float) -> float | None:
-    """First time y reaches level, interpolated between outputs (log-log where possible), or None."""
-    above = np.nonzero(y >= level)[0]
-    if not len(above):
-        return None
-    k = above[0]
-    if k == 0:
-        return float(t[0])
-    if t[k - 1] > 0 and y[k - 1] > 0:
-        # log-log interpolation: exact for the power laws a ~ t^(1/7) and a ~ t^(1/2) of stages 2 and 3
-        fraction = math.log(level / y[k - 1]) / math.log(y[k] / y[k - 1])
-        return float(t[k - 1] * (t[k] / t[k - 1]) ** fraction)
-    return float(t[k - 1] + (level - y[k - 1]) * (t[k] - t[k - 1]) / (y[k] - y[k - 1]))
-
-
-_ENV = jinja2.Environment(loader=jinja2.FileSystemLoader(str(TEMPLATES_DIR)), undefined=jinja2.StrictUndefined,
-                          keep_trailing_newline=True, trim_blocks=True, lstrip_blocks=True)
-
-# Deck property name -> how to get it from PairParameters (all peratomtypepair).
-PROPERTIES = (
-    ("sinterLoadingStiffness", lambda p: p.loading_stiffness),
-    ("sinterUnloadingRatio", lambda p: p.unloading_ratio),
-    ("sinterCohesionRatio", lambda p: p.cohesion_ratio),
-    ("sinterPlasticityDepth", lambda p: p.plasticity_depth),
-    ("sinterDamping", lambda p: p.damping),
-    ("sinterAdhesion", lambda p: p.adhesion),
-    ("sinterSurfaceTension", lambda p: p.surface_tension),
-    ("sinterCompliance", lambda p: p.compliance),
-    ("sinterFluidity", lambda p: p.fluidity),
-    ("sinterSeparationDistance", lambda p: p.separation_distance),
-    ("sinterFormulation", lambda p: 1.0 if p.formulation == "consistent" else 0.0),
-    ("sinterFluidLimit", lambda p: 1.0 if p.fluid_limit == "reference" else 0.0),
-)
-
-
-def render_deck(pairs: list[PairParameters], *, dt: float, steps_per_output: int, outputs: int,
-                liggghts_version: str = "3.8.0") -> str:
-    """The LIGGGHTS input deck for independent pairs sharing one time step."""
-    r_max = max(p.radius for p in pairs)
-    spacing = 4.0 * r_max
-    properties = []
-    n = len(pairs)
-    for name, get in PROPERTIES:
-        values = [get(p) for p in pairs]
-        matrix = " ".join("%.17g" % values[min(i, j)] for i in range(n) for j in range(n))
-        properties.append({"name": name, "matrix": matrix})
-    margin = 3.0 * r_max
-    steps = steps_per_output * outputs
-    context = {
-        "pairs": [{"radius": p.radius, "density": p.density, "half_gap": (1.0 - INITIAL_OVERLAP) * p.radius,
-                   "y": k * spacing} for k, p in enumerate(pairs)],
-        "spacing": spacing,
-        "box": {"xlo": "%.17g" % -margin, "xhi": "%.17g" % margin, "ylo": "%.17g" % -margin,
-                "yhi": "%.17g" % ((n - 1) * spacing + margin), "zlo": "%.17g" % -margin, "zhi": "%.17g" % margin},
-        "skin": 0.1 * min(p.radius for p in pairs),
-        "properties": properties,
-        "dt": dt,
-        "steps_per_output": steps_per_output,
-        "steps": steps,
-        "thermo_every": max(steps_per_output, steps_per_output * max(1, outputs // 10)),
-        "dump_file": DUMP_NAME,
-        "liggghts_version": liggghts_version,
-    }
-    try:
-        return _ENV.get_template(DECK_TEMPLATE).render(**context)
-    except jinja2.UndefinedError as exc:
-        raise EngineError(f"The deck template {TEMPLATES_DIR / DECK_TEMPLATE} uses an undefined variable ({exc}).",
-                          fix="correct the template.") from exc
+__all__ = ["CURVE_COLUMNS", "DECK_NAME", "DUMP_NAME", "Curve", "ParticleRun", "crossing_time", "regime_start_time",
+           "render_deck", "simulate_many", "simulate_particles", "simulate_particles_to_dir", "simulate_to_dir",
+           "write_curve_csv"]
 
 
 def _group_key(p: PairParameters, t_end: float, output_interval: float) -> tuple:
     dt, per_output, outputs = time_grid(p, t_end, output_interval)
     return (dt, per_output, outputs)
+
+
+def _check_steps(steps: np.ndarray, per_output: int, outputs: int, run_dir: Path) -> None:
+    # output k is step k * per_output, i.e. time k * output_interval (exact multiples of the interval)
+    if not np.array_equal(steps, np.arange(outputs + 1) * per_output):
+        raise EngineError("The engine's dump steps are not the expected output steps.", run_dir=run_dir,
+                          fix="read the deck and the dump in that directory.")
 
 
 def simulate_many(param_sets: list[PairParameters], *, t_end: float, output_interval: float,
@@ -218,15 +74,12 @@ def simulate_many(param_sets: list[PairParameters], *, t_end: float, output_inte
                                                        outputs=outputs,
                                                        liggghts_version=engine.liggghts_version))
         result = run_deck(engine, group_dir, DECK_NAME, timeout_s=timeout_s)
-        data = read_local_dump(group_dir / DUMP_NAME, len(pairs), outputs + 1)
-        # output k is step k * per_output, i.e. time k * output_interval (exact multiples of the interval)
-        if not np.array_equal(data["step"], np.arange(outputs + 1) * per_output):
-            raise EngineError("The engine's dump steps are not the expected output steps.", run_dir=group_dir,
-                              fix="read the deck and the dump in that directory.")
+        data = pairs_deck.read_pairs(group_dir, len(pairs), outputs + 1)
+        _check_steps(data["step"], per_output, outputs, group_dir)
         times = np.arange(outputs + 1) * output_interval
         for local, index in enumerate(members):
             p = pairs[local]
-            values = {name: data[name][local] for name in ("plastic_overlap", "regime", "normal_force", "overlap")}
+            values = {name: data[name][local] for name in CONTACT_VALUES}
             contact = data["in_contact"][local]
             bad = [name for name, v in values.items() if not np.all(np.isfinite(v))]
             if bad:
@@ -234,10 +87,17 @@ def simulate_many(param_sets: list[PairParameters], *, t_end: float, output_inte
                                   f"(fluidity {p.fluidity:g}, separation_distance {p.separation_distance:g} m).",
                                   run_dir=group_dir, fix="check these parameters; a much smaller time step "
                                   "fraction may be needed for extreme values.")
-            overlap = np.where(contact, values["overlap"], 0.0)
-            regime = np.where(contact, np.maximum(values["regime"], 1.0), 0.0).astype(int)
+            if not np.all(contact):
+                missing = np.nonzero(~contact)[0]
+                raise EngineError(f"Pair {local + 1} is not in contact at {len(missing)} of {len(contact)} outputs "
+                                  f"(first at t = {times[missing[0]]:.6g} s): a pair that does not touch has no "
+                                  "neck, and no curve is written for it.", run_dir=group_dir,
+                                  fix="read the deck and the dump in that directory; the particles must start "
+                                      "(1 - 1e-5)(R1 + R2) apart.")
+            overlap = values["overlap"]
+            regime = np.maximum(values["regime"], 1.0).astype(int)
             curves[index] = Curve(
-                params=p, time_s=times, neck_ratio=np.sqrt(np.maximum(overlap, 0.0) / p.radius), regime=regime,
+                params=p, time_s=times, neck_ratio=np.sqrt(np.maximum(overlap, 0.0) / p.diameter), regime=regime,
                 plastic_overlap=values["plastic_overlap"], normal_force=values["normal_force"], overlap=overlap,
                 in_contact=contact, dt=dt, steps=per_output * outputs,
                 info={"engine_hash": engine.hash, "engine_path": engine.path, "pairs_in_launch": len(pairs),
@@ -248,23 +108,13 @@ def simulate_many(param_sets: list[PairParameters], *, t_end: float, output_inte
     return curves  # type: ignore[return-value]
 
 
-CURVE_COLUMNS = (
-    ("time_s", "s"), ("a_over_R", "1"), ("regime", "1"), ("plastic_overlap_m", "m"), ("normal_force_N", "N"),
-    ("sintering_stress_Pa", "Pa"), ("overlap_m", "m"),
-)
-
-
-def write_curve_csv(curve: Curve, path: Path) -> None:
-    """curve.csv: one row per output time, SI units in the '#' header lines."""
-    columns = np.column_stack([curve.time_s, curve.neck_ratio, curve.regime, curve.plastic_overlap,
-                               curve.normal_force, curve.sintering_stress, curve.overlap])
-    header = ["# sinterflow simulated neck growth of two equal spheres",
-              "# units: " + ", ".join(f"{name} [{unit}]" for name, unit in CURVE_COLUMNS),
-              "# regime: 1 adhesive (JKR), 2 visco-elastic, 3 viscous; normal_force_N is f_n = f_e - gamma_n v_n",
-              f"# radius_m: {curve.params.radius!r}  formulation: {curve.params.formulation}",
-              ",".join(name for name, _ in CURVE_COLUMNS)]
-    rows = [",".join(f"{v:.10g}" if j != 2 else f"{int(v)}" for j, v in enumerate(row)) for row in columns]
-    atomic_write_text(path, "\n".join(header + rows) + "\n")
+def _import_plots_in_background(plot: bool) -> threading.Thread | None:
+    if not plot:
+        return None
+    # importing matplotlib costs about as much as a short engine run: do it while the engine works
+    loader = threading.Thread(target=importlib.import_module, args=("sinterflow.plots",), daemon=True)
+    loader.start()
+    return loader
 
 
 def simulate_to_dir(params: PairParameters, output_dir: str | Path, *, t_end: float, output_interval: float,
@@ -275,11 +125,7 @@ def simulate_to_dir(params: PairParameters, output_dir: str | Path, *, t_end: fl
     output_dir.mkdir(parents=True, exist_ok=True)
     engine = engine or find_engine()
     started = time.perf_counter()
-    loader = None
-    if plot:
-        # importing matplotlib costs about as much as the engine run: do it while the engine works
-        loader = threading.Thread(target=importlib.import_module, args=("sinterflow.plots",), daemon=True)
-        loader.start()
+    loader = _import_plots_in_background(plot)
     curve = simulate_many([params], t_end=t_end, output_interval=output_interval, run_dir=output_dir,
                           engine=engine, timeout_s=timeout_s)[0]
     wall = time.perf_counter() - started
@@ -288,7 +134,9 @@ def simulate_to_dir(params: PairParameters, output_dir: str | Path, *, t_end: fl
         "units": "SI (m, s, kg, N, Pa); neck ratio a/R dimensionless",
         **curve.characteristic_times(),
         "parameters": params.to_dict(),
-        "derived": {"mass_kg": params.mass, "collision_time_s": params.collision_time,
+        "derived": {"mass_kg": params.mass, "pair_mass_kg": params.pair_mass,
+                    "collision_time_s": params.collision_time,
+                    "effective_radius_m": params.effective_radius, "D_m": params.diameter,
                     "fluid_limit_overlap_m": curve.fluid_limit_overlap,
                     "compliance_definition": "C0 = 1/(2E) (paper Table 2)"},
         "t_end_s": float(curve.time_s[-1]),
@@ -305,12 +153,119 @@ def simulate_to_dir(params: PairParameters, output_dir: str | Path, *, t_end: fl
     if config is not None:
         summary["config"] = config
     atomic_write_text(output_dir / "summary.json", json.dumps(summary, indent=2, default=_json_default) + "\n")
-    if plot:
+    if loader is not None:
         loader.join()
         from sinterflow.plots import plot_curve
 
         plot_curve(curve, output_dir / "curve.png", times=summary)
     return curve, summary
+
+
+PairFactory = Callable[[float, float], PairParameters]
+
+
+def _pair_factory(params: PairParameters | PairFactory) -> PairFactory:
+    if isinstance(params, PairParameters):
+        return params.for_radii
+    return params
+
+
+def _run_deck(engine: Engine, run_dir: Path, deck: str, *, timeout_s: float, ranks: int):
+    """run_deck, with ranks passed through when more than one is asked for."""
+    if ranks == 1:
+        return run_deck(engine, run_dir, deck, timeout_s=timeout_s)
+    if "ranks" not in inspect.signature(run_deck).parameters:
+        raise ConfigError(f"{ranks} MPI ranks were asked for, but this sinterflow runs the serial engine only.",
+                          field="ranks", fix="use ranks=1.")
+    return run_deck(engine, run_dir, deck, timeout_s=timeout_s, ranks=ranks)
+
+
+def simulate_particles(particles: ParticleSet, params: PairParameters | PairFactory, *, t_end: float,
+                       output_interval: float, run_dir: str | Path | None = None, engine: Engine | None = None,
+                       timeout_s: float = 600.0, ranks: int = 1) -> ParticleRun:
+    """Sinter N particles in one engine run; params gives the law (a PairParameters is rescaled per radius
+    pair with PairParameters.for_radii; a callable (R1, R2) -> PairParameters is used as it is)."""
+    particles_deck.validate(particles)
+    engine = engine or find_engine()
+    factory = _pair_factory(params)
+    radii, types = particles.radius_classes()
+    if len(radii) > particles_deck.MAX_RADIUS_CLASSES:
+        raise ConfigError(f"the particles have {len(radii)} distinct radii; one deck takes at most "
+                          f"{particles_deck.MAX_RADIUS_CLASSES} (each is an atom type).", field="particles",
+                          fix="round the radii to fewer classes.")
+    matrix = [[factory(float(radii[i]), float(radii[j])) for j in range(len(radii))] for i in range(len(radii))]
+    densities = {p.density for row in matrix for p in row}
+    if len(densities) != 1:
+        raise ConfigError("the particles must share one density.", field="density", fix="use one material.")
+    # the time step resolves the collisions of every radius pair that touches at the start
+    near, _ = particles_deck._neighbour_pairs(particles)
+    classes = {tuple(sorted((int(types[i]) - 1, int(types[j]) - 1))) for i, j in near} or {(0, 0)}
+    grids = [time_grid(matrix[i][j], t_end, output_interval) for i, j in sorted(classes)]
+    dt, per_output, outputs = min(grids, key=lambda g: g[0])
+    temporary = run_dir is None
+    base = Path(tempfile.mkdtemp(prefix="sinterflow-")) if temporary else Path(run_dir)
+    base.mkdir(parents=True, exist_ok=True)
+    box = particles.simulation_box()
+    atomic_write_text(base / particles_deck.DATA_NAME, particles_deck.data_file(particles, densities.pop(), box))
+    atomic_write_text(base / particles_deck.DECK_NAME, particles_deck.render_deck(
+        particles, matrix, dt=dt, steps_per_output=per_output, outputs=outputs,
+        liggghts_version=engine.liggghts_version))
+    result = _run_deck(engine, base, particles_deck.DECK_NAME, timeout_s=timeout_s, ranks=ranks)
+    table = particles_deck.read_contacts(base, outputs + 1)
+    _check_steps(table.steps, per_output, outputs, base)
+    steps, positions = particles_deck.read_positions(base, len(particles), outputs + 1)
+    _check_steps(steps, per_output, outputs, base)
+    bad = [name for name, v in table.values.items() if not np.all(np.isfinite(v))]
+    if bad or not np.all(np.isfinite(positions)):
+        raise EngineError(f"The engine wrote non-finite values ({', '.join(bad) or 'positions'}).", run_dir=base,
+                          fix="check the parameters; a smaller time step fraction may be needed.")
+    if not table.in_contact.any():
+        raise EngineError("The engine reports no contact at any output: nothing sintered, and no result is "
+                          "written.", run_dir=base, fix="read the deck and the dumps in that directory; touching "
+                          "particles must start (1 - 1e-5)(R1 + R2) apart.")
+    run = ParticleRun(particles=particles, radius_classes=radii, matrix=matrix,
+                      time_s=np.arange(outputs + 1) * output_interval, contacts=table, positions=positions, dt=dt,
+                      steps=per_output * outputs,
+                      info={"engine_hash": engine.hash, "engine_path": engine.path, "ranks": ranks,
+                            "engine_wall_time_s": result.wall_time_s, "run_dir": str(base)})
+    if temporary:
+        shutil.rmtree(base, ignore_errors=True)
+    return run
+
+
+def simulate_particles_to_dir(particles: ParticleSet, params: PairParameters | PairFactory,
+                              output_dir: str | Path, *, t_end: float, output_interval: float,
+                              engine: Engine | None = None, timeout_s: float = 600.0, ranks: int = 1,
+                              config: dict | None = None, plot: bool = True) -> tuple[ParticleRun, dict]:
+    """Run the particles in output_dir; leave contacts.csv(.gz), positions.csv(.gz), block.csv, the atom dumps
+    (LIGGGHTS atoms.dump for OVITO, vtk/ for ParaView), summary.json, particles.png, the deck and the log."""
+    output_dir = Path(output_dir)
+    output_dir.mkdir(parents=True, exist_ok=True)
+    engine = engine or find_engine()
+    started = time.perf_counter()
+    loader = _import_plots_in_background(plot)
+    run = simulate_particles(particles, params, t_end=t_end, output_interval=output_interval, run_dir=output_dir,
+                             engine=engine, timeout_s=timeout_s, ranks=ranks)
+    files = write_particle_results(run, output_dir)
+    summary = {
+        "units": "SI (m, s, kg, N, Pa); neck ratios dimensionless",
+        **run.summary(),
+        "t_end_s": float(run.time_s[-1]), "t_end_requested_s": t_end, "output_interval_s": output_interval,
+        "timestep_s": run.dt, "engine_steps": run.steps, "engine": engine.to_dict(), "engine_hash": engine.hash,
+        "wall_time_s": time.perf_counter() - started, "engine_wall_time_s": run.info["engine_wall_time_s"],
+        "files": {**files, "deck": particles_deck.DECK_NAME, "data": particles_deck.DATA_NAME, "log": LOG_NAME,
+                  "atom_dump": particles_deck.ATOM_DUMP_NAME, "contact_dump": particles_deck.CONTACT_DUMP_NAME,
+                  "plot": "particles.png" if plot else None},
+    }
+    if config is not None:
+        summary["config"] = config
+    atomic_write_text(output_dir / "summary.json", json.dumps(summary, indent=2, default=_json_default) + "\n")
+    if loader is not None:
+        loader.join()
+        from sinterflow.plots import plot_particle_run
+
+        plot_particle_run(run, output_dir / "particles.png")
+    return run, summary
 
 
 def _json_default(value):

@@ -336,21 +336,21 @@ def test_engine_hang_is_killed_after_timeout(run_cli, fake_engine, tmp_path):
 
 
 # A python fake engine: reads the deck like LIGGGHTS would and writes a syntactically valid local dump
-# with one block per output; VALUE is the four value columns of the block at BAD_BLOCK.
+# with one block per output, its columns read from the deck's dump command (sinterflow.engine.dump.CONTACT_COLUMNS);
+# VALUE is the four value columns of the block at BAD_BLOCK.
 FAKE_DUMP = r'''
 import re, sys
 args = sys.argv[1:]
 deck = open(args[args.index("-in") + 1]).read()
-match = re.search(r"^dump\s+curve\s+all\s+local\s+(\d+)\s+(\S+)", deck, re.M)
-every, dump_file = int(match.group(1)), match.group(2)
+match = re.search(r"^dump\s+curve\s+all\s+local\s+(\d+)\s+(\S+)\s+(.+)$", deck, re.M)
+every, dump_file, columns = int(match.group(1)), match.group(2), match.group(3).strip()
 steps = int(re.search(r"^run\s+(\d+)", deck, re.M).group(1))
 open(args[args.index("-log") + 1], "w").write("LIGGGHTS (Version LIGGGHTS-PUBLIC 3.8.0, fake)\n")
 with open(dump_file, "w") as out:
     for k, step in enumerate(range(0, steps + 1, every)):
         values = "VALUE" if k == BAD_BLOCK else f"{k * 1e-7:.17g} 2 4e-12 {k * 1e-7 + 1e-9:.17g}"
         out.write(f"ITEM: TIMESTEP\n{step}\nITEM: NUMBER OF ENTRIES\n1\nITEM: BOX BOUNDS ff ff ff\n"
-                  "-1 1\n-1 1\n-1 1\nITEM: ENTRIES c_contacts[1] c_contacts[2] c_contacts[4] c_contacts[5] "
-                  f"c_contacts[6] c_contacts[7]\n1 2 {values}\n")
+                  f"-1 1\n-1 1\n-1 1\nITEM: ENTRIES {columns}\n1 2 {values}\n")
 '''
 
 

@@ -1,6 +1,7 @@
 """A plain-Python implementation of the sintering contact law, only to cross-check the engine.
 
-It integrates two equal spheres the way LIGGGHTS' fix nve/sphere does (velocity Verlet: half kick,
+It integrates two spheres (radii R1, R2; R* and D = 2 R* as in sinterflow.physics.law) the way
+LIGGGHTS' fix nve/sphere does (velocity Verlet: half kick,
 drift, force, half kick; the set-up force at step 0 does not update the contact history) with the
 normal force of spec section 2 and the rates of spec section 3.  It is deliberately a scalar loop
 written from the specification, separate from the C++ model, and never used to produce results.
@@ -13,7 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sinterflow.physics.parameters import PairParameters, time_grid
+from sinterflow.physics import law
+from sinterflow.physics.analytic import jkr_neck_ratio
+from sinterflow.physics.parameters import PairParameters, sphere_mass, time_grid
 
 PI3 = math.pi**3
 
@@ -45,16 +48,16 @@ class LawConstants:
 
 
 def law_constants(p: PairParameters) -> LawConstants:
-    """The constants of the law for one pair of equal spheres."""
-    r_star = p.radius / 2.0
-    diameter = 2.0 * r_star
+    """The constants of the law for one pair of spheres (R1, R2)."""
+    r_star = p.effective_radius
+    diameter = p.diameter
     k1 = p.loading_stiffness
     k2max = p.unloading_ratio * k1
-    factor = k2max / (k2max - k1) if p.fluid_limit == "reference" else 1.0
-    fluid_limit = factor * p.plasticity_depth * diameter
+    fluid_limit = law.fluid_limit_overlap(p.unloading_ratio, p.plasticity_depth, diameter, p.fluid_limit)
     slope = (k2max / k1 - 1.0) / fluid_limit
     gamma, c1, dc, c0 = p.surface_tension, p.fluidity, p.separation_distance, p.compliance
-    a0_squared = (9.0 * math.pi * c0 * gamma / diameter) ** (2.0 / 3.0)
+    a0_squared = jkr_neck_ratio(diameter, c0, gamma) ** 2
+    rho0, rho_vis = law.reference_thresholds(r_star, c0, gamma, dc)
     if p.formulation == "consistent":
         # spec 3b: Fa is the virgin-branch elastic force at delta0 = D (a0/R)^2
         delta0 = diameter * a0_squared
@@ -66,12 +69,12 @@ def law_constants(p: PairParameters) -> LawConstants:
         k1=k1, k2max=k2max, kc=p.cohesion_ratio * k1, gamma_n=p.damping, fluid_limit=fluid_limit, slope=slope,
         adhesive_force=adhesive_force, r_star=r_star, diameter=diameter, consistent=p.formulation == "consistent",
         fhat=p.adhesion,
-        rho0=(9.0 * math.pi * c0 * gamma / r_star) ** (1.0 / 3.0),
-        rho_vis=(63.0 * PI3) ** 0.2 * (dc / (4.0 * r_star)) ** 0.4,
+        rho0=rho0,
+        rho_vis=rho_vis,
         k_visc=(63.0 * PI3 / 16.0) ** (2.0 / 7.0) * (dc / r_star) ** (2.0 / 7.0) * (c1 * gamma / r_star) ** (2.0 / 7.0),
         rate3_prefactor=8.0 * c1 * gamma / r_star,
         a0_squared=a0_squared,
-        stage2=(63.0 * PI3 / 16.0) * (dc / diameter) ** 2 * (2.0 * c1 * gamma / diameter),
+        stage2=law.VISCOELASTIC_PREFACTOR * (dc / diameter) ** 2 * (2.0 * c1 * gamma / diameter),
         stage3=8.0 * c1 * gamma / diameter,
     )
 
@@ -125,11 +128,17 @@ def consistent_rate(c: LawConstants, overlap: float, fn: float, overlap_rate: fl
 
 
 def contact_force(c: LawConstants, overlap: float, normal_velocity: float, plastic_overlap: float,
-                  dt: float) -> tuple[float, float, float, int]:
-    """(force pushing apart [N], f_n [N], updated delta_p [m], regime) for one step (spec 2, steps 1-8)."""
+                  dt: float, *, published_order: bool = True) -> tuple[float, float, float, int]:
+    """(force pushing apart [N], f_n [N], updated delta_p [m], regime) for one step (spec 2, steps 1-8).
+
+    k2hat is evaluated from delta_p after the loading-branch update, in the published implementation's order
+    (the engine's); published_order=False evaluates it before, only to show where the order matters.
+    """
     k2hat = c.k1 * (1.0 + c.slope * plastic_overlap)
     loading = overlap / (1.0 + 1.0 / (c.slope * overlap))
     plastic_overlap = max(plastic_overlap, min(loading, c.fluid_limit))
+    if published_order:
+        k2hat = c.k1 * (1.0 + c.slope * plastic_overlap)
     elastic = k2hat * (overlap - plastic_overlap)
     if elastic < -c.kc * overlap:
         plastic_overlap = (1.0 + c.kc / k2hat) * overlap
@@ -144,8 +153,11 @@ def contact_force(c: LawConstants, overlap: float, normal_velocity: float, plast
 
 
 def integrate_pair(p: PairParameters, *, t_end: float, output_interval: float,
-                   dt: float | None = None) -> dict[str, np.ndarray]:
-    """Two equal spheres from centres at +-(1 - 1e-5) R, at rest: outputs every output_interval."""
+                   dt: float | None = None, published_order: bool = True) -> dict[str, np.ndarray]:
+    """Spheres R1, R2 with centres (1 - 1e-5)(R1 + R2) apart, at rest: outputs every output_interval.
+
+    neck_ratio is the paper's a/R = sqrt(delta/D); neck_radius is a = sqrt(delta D) [m].
+    """
     auto_dt, per_output, outputs = time_grid(p, t_end, output_interval)
     if dt is None:
         dt = auto_dt
@@ -153,34 +165,38 @@ def integrate_pair(p: PairParameters, *, t_end: float, output_interval: float,
         per_output = max(1, round(output_interval / dt))
         dt = output_interval / per_output
     c = law_constants(p)
-    mass = p.mass
-    distance = 2.0 * (1.0 - 1e-5) * p.radius   # centre distance
+    inverse_mass = 1.0 / sphere_mass(p.density, p.radius) + 1.0 / sphere_mass(p.density, p.second_radius)
+    contact_distance = p.radius + p.second_radius
+    diameter = p.diameter
+    distance = (1.0 - law.INITIAL_OVERLAP) * contact_distance   # centre distance
     rel_velocity = 0.0                          # v2 - v1 along the line of centres (> 0 separating)
     plastic = 0.0
     # set-up force: history not updated (LIGGGHTS computes it with shearupdate off)
-    force, fn, _, regime = contact_force(c, 2.0 * p.radius - distance, 0.0, plastic, dt)
+    force, fn, _, regime = contact_force(c, contact_distance - distance, 0.0, plastic, dt)
     half = 0.5 * dt
     out = {k: np.zeros(outputs + 1) for k in ("time_s", "neck_ratio", "plastic_overlap", "normal_force", "regime")}
     out["regime"][0] = 1
-    out["neck_ratio"][0] = math.sqrt((2.0 * p.radius - distance) / p.radius)
+    out["neck_ratio"][0] = math.sqrt((contact_distance - distance) / diameter)
     step = 0
     for k in range(1, outputs + 1):
         for _ in range(per_output):
-            # each particle: v += dt/2 F/m (equal and opposite), so v2 - v1 changes by dt F/m
-            rel_velocity += 2.0 * half * force / mass
+            # each particle: v += dt/2 F/m (equal and opposite), so v2 - v1 changes by dt/2 F (1/m1 + 1/m2)
+            rel_velocity += half * force * inverse_mass
             distance += dt * rel_velocity
-            overlap = 2.0 * p.radius - distance
+            overlap = contact_distance - distance
             if overlap > 0:
-                force, fn, plastic, regime = contact_force(c, overlap, rel_velocity, plastic, dt)
+                force, fn, plastic, regime = contact_force(c, overlap, rel_velocity, plastic, dt,
+                                                           published_order=published_order)
             else:
                 force, fn, plastic, regime = 0.0, 0.0, 0.0, 0
-            rel_velocity += 2.0 * half * force / mass
+            rel_velocity += half * force * inverse_mass
             step += 1
-        overlap = max(2.0 * p.radius - distance, 0.0)
+        overlap = max(contact_distance - distance, 0.0)
         out["time_s"][k] = k * output_interval
-        out["neck_ratio"][k] = math.sqrt(overlap / p.radius)
+        out["neck_ratio"][k] = math.sqrt(overlap / diameter)
         out["plastic_overlap"][k] = plastic
         out["normal_force"][k] = fn
         out["regime"][k] = regime
+    out["neck_radius"] = np.sqrt(out["neck_ratio"] ** 2 * diameter * diameter)
     out["dt"] = np.array(dt)
     return out

@@ -15,8 +15,10 @@
    visco-elasto-plastic normal force with cohesion and constant adhesion)
    and section 3 (the rate of plastic overlap in three regimes, in the
    "reference" and in the "consistent" formulation).  SI units throughout.
-   The reference formulation advances delta_p by explicit Euler (spec 2,
-   step 8); the consistent one by the exact solution over the step of the
+   Both formulations evaluate k2hat = k1 (1 + dk delta_p) after the
+   loading-branch update of delta_p (step 3), in the published
+   implementation's order.  The reference formulation advances delta_p by
+   explicit Euler (spec 2, step 8); the consistent one by the exact solution over the step of the
    linear relaxation that its rate implies (see rateConsistent), which is
    the Euler step when that relaxation is resolved by dt.
 
@@ -31,8 +33,9 @@
      sinterCompliance            C0 [1/Pa]
      sinterFluidity              C1 [1/(Pa s)]
      sinterSeparationDistance    delta_c [m]
-     sinterFormulation           0 = reference, 1 = consistent
-     sinterFluidLimit            1 = delta_f = k2max/(k2max-k1) phi_f D
+     sinterFormulation           an index: 0 = reference, 1 = consistent
+                                 (any other value is rejected at set-up)
+     sinterFluidLimit            an index: 1 = delta_f = k2max/(k2max-k1) phi_f D,
                                  0 = delta_f = phi_f D (the paper's text)
 
    Per-contact history: plastic overlap delta_p [m], regime (1, 2, 3),
@@ -48,6 +51,7 @@ NORMAL_MODEL(SINTERING,sintering,13)
 #include "normal_model_base.h"
 #include <cmath>
 #include <algorithm>
+#include <cstdio>
 #include "atom.h"
 #include "error.h"
 #include "force.h"
@@ -80,10 +84,14 @@ namespace ContactModels
     inline MatrixProperty* separationDistance(PropertyRegistry &r, const char *caller, bool sc)
     { return MODEL_PARAMS::createPerTypePairProperty(r, "sinterSeparationDistance", caller, sc, 0.0, 1.0e300); }
     inline MatrixProperty* formulation(PropertyRegistry &r, const char *caller, bool sc)
-    { return MODEL_PARAMS::createPerTypePairProperty(r, "sinterFormulation", caller, sc, 0.0, 1.0); }
+    { return MODEL_PARAMS::createPerTypePairProperty(r, "sinterFormulation", caller, sc, 0.0, 1.0e300); }
     inline MatrixProperty* fluidLimit(PropertyRegistry &r, const char *caller, bool sc)
-    { return MODEL_PARAMS::createPerTypePairProperty(r, "sinterFluidLimit", caller, sc, 0.0, 1.0); }
+    { return MODEL_PARAMS::createPerTypePairProperty(r, "sinterFluidLimit", caller, sc, 0.0, 1.0e300); }
   }
+
+  // The formulation index sent by the deck (sinterFormulation); a new formulation takes the next one.
+  enum SinterFormulation { SINTER_REFERENCE = 0, SINTER_CONSISTENT = 1, SINTER_FORMULATIONS = 2 };
+  enum SinterFluidLimit { SINTER_FLUID_PAPER = 0, SINTER_FLUID_REFERENCE = 1, SINTER_FLUID_LIMITS = 2 };
 
   template<>
   class NormalModel<SINTERING> : public NormalModelBase
@@ -134,6 +142,15 @@ namespace ContactModels
 
       if (force->cg_active())
         error->cg(FLERR, caller);
+
+      const int ntypes = atom->ntypes;
+      for (int i = 1; i <= ntypes; i++)
+        for (int j = 1; j <= ntypes; j++) {
+          checkIndex("sinterFormulation", formulation[i][j], SINTER_FORMULATIONS, i, j,
+                     "0 (reference) or 1 (consistent)");
+          checkIndex("sinterFluidLimit", fluidLimit[i][j], SINTER_FLUID_LIMITS, i, j,
+                     "0 (phi_f D) or 1 (k2max/(k2max-k1) phi_f D)");
+        }
     }
 
     inline double stressStrainExponent() { return 1.; }
@@ -154,20 +171,21 @@ namespace ContactModels
       const double kc = kl * cohesionRatio[it][jt];
       const double phif = plasticityDepth[it][jt];
       const double gamman = damping[it][jt];
-      const bool consistent = formulation[it][jt] > 0.5;
+      const int form = static_cast<int>(formulation[it][jt]);
 
       if (sidata.contact_flags) *sidata.contact_flags |= CONTACT_NORMAL_MODEL;
       double * const history = &sidata.contact_history[history_offset];
       double deltap = history[0];
 
       // spec 2, steps 1-2: fluid limit, slope, unloading stiffness
-      const double deltaf = (fluidLimit[it][jt] > 0.5 ? k2max / (k2max - kl) : 1.0) * phif * diam;
+      const double deltaf = (static_cast<int>(fluidLimit[it][jt]) == SINTER_FLUID_REFERENCE
+                             ? k2max / (k2max - kl) : 1.0) * phif * diam;
       const double dk = (k2max / kl - 1.0) / deltaf;
-      const double k2hat = kl * (1.0 + dk * deltap);
 
-      // step 3: loading branch
+      // step 3: loading branch; k2hat from the updated delta_p (the published order)
       const double d0 = delta / (1.0 + 1.0 / (dk * delta));
       deltap = std::max(deltap, std::min(d0, deltaf));
+      const double k2hat = kl * (1.0 + dk * deltap);
 
       // step 4: elastic force
       double fe = k2hat * (delta - deltap);
@@ -182,13 +200,16 @@ namespace ContactModels
       const double fn = fe - gamman * sidata.vn;
 
       // step 7: constant adhesion
-      const double fa = adhesionForce(it, jt, diam, kl, dk);
+      const double fa = adhesionForce(form, it, jt, diam, kl, dk);
       const double Fn = fn - fa;
 
       // step 8: sintering, explicit Euler once per step after the force
       int regime = 1;
-      const double rate = consistent ? rateConsistent(it, jt, delta, diam, fn, fa, sidata.vn, k2hat, regime)
-                                     : rateReference(it, jt, delta, rstar, fn, regime);
+      double rate = 0.0;
+      switch (form) {
+        case SINTER_CONSISTENT: rate = rateConsistent(it, jt, delta, diam, fn, fa, sidata.vn, k2hat, regime); break;
+        default:                rate = rateReference(it, jt, delta, rstar, fn, regime); break;
+      }
       deltap += rate * update->dt;
       deltap = std::min(std::max(deltap, 0.0), deltaf);
 
@@ -225,12 +246,23 @@ namespace ContactModels
     void endPass(SurfacesIntersectData&, ForceData&, ForceData&) {}
 
   private:
+    // An index property must be a whole number in [0, count): anything else stops the run at set-up.
+    void checkIndex(const char *name, double value, int count, int i, int j, const char *meaning) const
+    {
+      const int index = static_cast<int>(value);
+      if (value == static_cast<double>(index) && index >= 0 && index < count) return;
+      char buf[320];
+      snprintf(buf, sizeof(buf), "model sintering: %s for atom types %d %d is %g; it must be %s", name, i, j,
+               value, meaning);
+      error->all(FLERR, buf);
+    }
+
     // Constant adhesive force Fa [N].  Reference: f_a * D.  Consistent (spec 3b):
     // the virgin-branch elastic force of spec 2 at delta0 = D (a0/R)^2, so that the
     // adhesive equilibrium is the JKR neck a0/R = (9 pi C0 gamma / D)^(1/3).
-    inline double adhesionForce(int it, int jt, double diam, double kl, double dk) const
+    inline double adhesionForce(int form, int it, int jt, double diam, double kl, double dk) const
     {
-      if (formulation[it][jt] <= 0.5)
+      if (form != SINTER_CONSISTENT)
         return adhesion[it][jt] * diam;
       const double a0 = cbrt(9.0 * M_PI * compliance[it][jt] * surfaceTension[it][jt] / diam);
       const double delta0 = diam * a0 * a0;

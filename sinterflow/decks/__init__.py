@@ -1,0 +1,55 @@
+"""Deck templates and what belongs to each (ASE's "template" side): file names, rendering, parsing.
+
+One module per kind of run: `pairs` (independent pairs, one atom type each) and `particles` (N particles of
+any radii, any contacts). Both render a jinja template of templates/ with the contact-law properties below,
+run through sinterflow.engine.run.run_deck, and read the dumps described in sinterflow.engine.dump.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import jinja2
+
+from sinterflow.errors import EngineError
+from sinterflow.paths import TEMPLATES_DIR
+from sinterflow.physics.law import FLUID_LIMIT_INDEX, FORMULATION_INDEX
+from sinterflow.physics.parameters import PairParameters
+
+_ENV = jinja2.Environment(loader=jinja2.FileSystemLoader(str(TEMPLATES_DIR)), undefined=jinja2.StrictUndefined,
+                          keep_trailing_newline=True, trim_blocks=True, lstrip_blocks=True)
+
+# Deck property name -> how to get it from the PairParameters of a type pair (all peratomtypepair).
+PROPERTIES: tuple[tuple[str, Callable[[PairParameters], float]], ...] = (
+    ("sinterLoadingStiffness", lambda p: p.loading_stiffness),
+    ("sinterUnloadingRatio", lambda p: p.unloading_ratio),
+    ("sinterCohesionRatio", lambda p: p.cohesion_ratio),
+    ("sinterPlasticityDepth", lambda p: p.plasticity_depth),
+    ("sinterDamping", lambda p: p.damping),
+    ("sinterAdhesion", lambda p: p.adhesion),
+    ("sinterSurfaceTension", lambda p: p.surface_tension),
+    ("sinterCompliance", lambda p: p.compliance),
+    ("sinterFluidity", lambda p: p.fluidity),
+    ("sinterSeparationDistance", lambda p: p.separation_distance),
+    ("sinterFormulation", lambda p: FORMULATION_INDEX[p.formulation]),
+    ("sinterFluidLimit", lambda p: FLUID_LIMIT_INDEX[p.fluid_limit]),
+)
+
+
+def property_matrices(matrix: Sequence[Sequence[PairParameters]]) -> list[dict]:
+    """[{name, matrix}] for the deck: entry (i, j) of every property from the parameters of type pair i, j."""
+    n = len(matrix)
+    out = []
+    for name, get in PROPERTIES:
+        text = " ".join("%.17g" % get(matrix[i][j]) for i in range(n) for j in range(n))
+        out.append({"name": name, "matrix": text})
+    return out
+
+
+def render(template: str, **context) -> str:
+    """Render templates/<template> with the context (every variable must be defined)."""
+    try:
+        return _ENV.get_template(template).render(**context)
+    except jinja2.UndefinedError as exc:
+        raise EngineError(f"The deck template {TEMPLATES_DIR / template} uses an undefined variable ({exc}).",
+                          fix="correct the template.") from exc

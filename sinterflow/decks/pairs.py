@@ -1,0 +1,60 @@
+"""The pairs deck: independent two-particle contacts in one LIGGGHTS run (templates/pairs.in.j2).
+
+Pair k has atom type k + 1 and its own parameters; its atoms are created in order, so they get ids 2k + 1
+(radius R1, at x = -(1 - 1e-5) R1) and 2k + 2 (radius R2, at x = +(1 - 1e-5) R2); pairs sit 4 R_max apart
+in y and never touch, so each evolves exactly as it would alone.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from sinterflow.decks import property_matrices, render
+from sinterflow.engine.dump import CONTACT_COMPUTE_COMMAND, local_dump_command, read_local_dump
+from sinterflow.physics.law import INITIAL_OVERLAP
+from sinterflow.physics.parameters import PairParameters
+
+TEMPLATE = "pairs.in.j2"
+DECK_NAME = "in.pairs"
+DUMP_NAME = "contacts.dump"
+
+
+def pair_atoms(num_pairs: int) -> list[tuple[int, int]]:
+    """The atom ids of each pair, in the order the template creates them."""
+    return [(2 * k + 1, 2 * k + 2) for k in range(num_pairs)]
+
+
+def render_deck(pairs: list[PairParameters], *, dt: float, steps_per_output: int, outputs: int,
+                liggghts_version: str = "3.8.0") -> str:
+    """The LIGGGHTS input deck for independent pairs sharing one time step."""
+    r_max = max(max(p.radius, p.second_radius) for p in pairs)
+    spacing = 4.0 * r_max
+    n = len(pairs)
+    matrix = [[pairs[min(i, j)] for j in range(n)] for i in range(n)]
+    margin = 3.0 * r_max
+    ids = pair_atoms(n)
+    context = {
+        "pairs": [{"ids": ids[k], "diameters": (2 * p.radius, 2 * p.second_radius), "density": p.density,
+                   "x": (-(1.0 - INITIAL_OVERLAP) * p.radius, (1.0 - INITIAL_OVERLAP) * p.second_radius),
+                   "y": k * spacing} for k, p in enumerate(pairs)],
+        "spacing": spacing,
+        "box": {"xlo": "%.17g" % -margin, "xhi": "%.17g" % margin, "ylo": "%.17g" % -margin,
+                "yhi": "%.17g" % ((n - 1) * spacing + margin), "zlo": "%.17g" % -margin, "zhi": "%.17g" % margin},
+        "skin": 0.1 * min(min(p.radius, p.second_radius) for p in pairs),
+        "properties": property_matrices(matrix),
+        "dt": dt,
+        "steps_per_output": steps_per_output,
+        "steps": steps_per_output * outputs,
+        "thermo_every": max(steps_per_output, steps_per_output * max(1, outputs // 10)),
+        "contact_compute": CONTACT_COMPUTE_COMMAND,
+        "contact_dump": local_dump_command("curve", steps_per_output, DUMP_NAME),
+        "liggghts_version": liggghts_version,
+    }
+    return render(TEMPLATE, **context)
+
+
+def read_pairs(run_dir: Path, num_pairs: int, num_outputs: int) -> dict[str, np.ndarray]:
+    """Per-pair arrays (pairs, outputs) of CONTACT_VALUES, 'in_contact' and 'step' from the run's dump."""
+    return read_local_dump(Path(run_dir) / DUMP_NAME, pair_atoms(num_pairs), num_outputs)

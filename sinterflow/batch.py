@@ -7,20 +7,21 @@ import time
 from pathlib import Path
 
 from sinterflow.config import Config
+from sinterflow.curve import NECK_RATIO_DEFINITION
 from sinterflow.engine.profile import Engine, find_engine
 from sinterflow.errors import ConfigError
 from sinterflow.fileio import atomic_write_text, write_json
 from sinterflow.simulate import simulate_many
 
-TABLE_COLUMNS = ("fluidity", "separation_distance", "radius")
+TABLE_COLUMNS = ("fluidity", "separation_distance", "radius", "radius2")
 
 
 def read_parameter_table(path: Path) -> list[dict[str, float]]:
-    """Rows of a CSV whose columns are any of fluidity [1/(Pa s)], separation_distance [m], radius [m]."""
+    """Rows of a CSV whose columns are any of fluidity [1/(Pa s)], separation_distance [m], radius, radius2 [m]."""
     path = Path(path)
     if not path.is_file():
         raise ConfigError("the parameter table does not exist.", path=path, fix="give a CSV with a header line "
-                          "naming fluidity, separation_distance and/or radius.")
+                          "naming fluidity, separation_distance, radius and/or radius2.")
     with open(path, newline="") as handle:
         rows = [r for r in csv.reader(line for line in handle if not line.lstrip().startswith("#")) if r]
     if not rows:
@@ -53,27 +54,36 @@ def read_parameter_table(path: Path) -> list[dict[str, float]]:
 
 
 def run_table(config: Config, table: list[dict[str, float]], output_dir: Path, *, formulation: str | None = None,
-              t_end: float | None = None, engine: Engine | None = None, timeout_s: float | None = None) -> dict:
-    """Simulate every row; write curves.csv (one block per set) and batch.json to output_dir."""
+              t_end: float | None = None, engine: Engine | None = None, timeout_s: float | None = None,
+              radius2: float | None = None) -> dict:
+    """Simulate every row; write curves.csv (one block per set) and batch.json to output_dir.
+
+    radius2 [m] applies to every row without a radius2 column (None: the config's, else equal spheres).
+    """
     output_dir = Path(output_dir)
     output_dir.mkdir(parents=True, exist_ok=True)
     engine = engine or find_engine()
-    params = [config.pair(formulation=formulation, **row) for row in table]
+    params = [config.pair(formulation=formulation, **{"radius2": radius2, **row}) for row in table]
     started = time.perf_counter()
     curves = simulate_many(params, t_end=t_end or config.t_end, output_interval=config.output_interval,
                            run_dir=output_dir / "engine", engine=engine, timeout_s=timeout_s or config.timeout_s)
     wall = time.perf_counter() - started
     lines = ["# sinterflow batch: neck growth per parameter set",
-             "# units: set [-], time_s [s], a_over_R [1], regime [1], plastic_overlap_m [m], normal_force_N [N]",
-             "set,time_s,a_over_R,regime,plastic_overlap_m,normal_force_N"]
+             "# units: set [-], time_s [s], a_over_R [1], regime [1], plastic_overlap_m [m], normal_force_N [N], "
+             "neck_radius_m [m]",
+             f"# ratios: {NECK_RATIO_DEFINITION}; the radii of each set are in batch.json",
+             "set,time_s,a_over_R,regime,plastic_overlap_m,normal_force_N,neck_radius_m"]
     for k, curve in enumerate(curves):
-        for row in zip(curve.time_s, curve.neck_ratio, curve.regime, curve.plastic_overlap, curve.normal_force):
-            lines.append(f"{k},{row[0]:.10g},{row[1]:.10g},{int(row[2])},{row[3]:.10g},{row[4]:.10g}")
+        for row in zip(curve.time_s, curve.neck_ratio, curve.regime, curve.plastic_overlap, curve.normal_force,
+                       curve.contact_radius):
+            lines.append(f"{k},{row[0]:.10g},{row[1]:.10g},{int(row[2])},{row[3]:.10g},{row[4]:.10g},"
+                         f"{row[5]:.10g}")
     atomic_write_text(output_dir / "curves.csv", "\n".join(lines) + "\n")
     launches = len({c.info["run_dir"] for c in curves})
     summary = {
         "units": "SI (m, s, kg, N, Pa)",
-        "sets": [{"set": k, **{n: getattr(c.params, n) for n in TABLE_COLUMNS}, "formulation": c.params.formulation,
+        "sets": [{"set": k, **{n: getattr(c.params, n) for n in TABLE_COLUMNS if n != "radius2"},
+                  "radius2": c.params.second_radius, "formulation": c.params.formulation,
                   **c.characteristic_times()} for k, c in enumerate(curves)],
         "engine_launches": launches,
         "engine_hash": engine.hash,

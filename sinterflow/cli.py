@@ -70,9 +70,9 @@ def engine_info(as_json: bool, engine_path: str | None) -> None:
             click.echo(f"{key}: {value}")
 
 
-def _overrides(radius, fluidity, separation_distance, formulation) -> dict:
+def _overrides(radius, fluidity, separation_distance, formulation, radius2=None) -> dict:
     return {"radius": radius, "fluidity": fluidity, "separation_distance": separation_distance,
-            "formulation": formulation}
+            "formulation": formulation, "radius2": radius2}
 
 
 def _check_positive(name: str, value: float | None) -> None:
@@ -85,7 +85,8 @@ def _check_positive(name: str, value: float | None) -> None:
 @main.command()
 @click.argument("config", type=click.Path(path_type=Path))
 @click.option("--output", "-o", type=click.Path(path_type=Path), required=True, help="Directory for the results.")
-@click.option("--radius", type=float, default=None, help="Particle radius R [m].")
+@click.option("--radius", type=float, default=None, help="Particle radius R [m] (R1 of an unequal pair).")
+@click.option("--radius2", type=float, default=None, help="Radius R2 [m] of the second particle (default: R).")
 @click.option("--fluidity", type=float, default=None, help="Fluidity C1 [1/(Pa s)].")
 @click.option("--separation-distance", type=float, default=None, help="Separation distance δc [m].")
 @click.option("--formulation", type=click.Choice(["reference", "consistent"]), default=None,
@@ -94,19 +95,37 @@ def _check_positive(name: str, value: float | None) -> None:
 @click.option("--timeout", type=float, default=None, help="Engine time-out [s].")
 @click.option("--engine", "engine_path", default=None, help="A LIGGGHTS binary instead of the cached build.")
 @user_errors
-def simulate(config: Path, output: Path, radius, fluidity, separation_distance, formulation, t_end, timeout,
-             engine_path) -> None:
-    """Simulate one particle pair and write curve.csv, summary.json and curve.png to OUTPUT."""
+def simulate(config: Path, output: Path, radius, radius2, fluidity, separation_distance, formulation, t_end,
+             timeout, engine_path) -> None:
+    """Simulate a particle pair (curve.csv) or a config's particle set (contacts.csv, ...) into OUTPUT."""
     from sinterflow.config import load_config
     from sinterflow.engine.profile import find_engine
-    from sinterflow.simulate import simulate_to_dir
+    from sinterflow.errors import ConfigError
+    from sinterflow.simulate import simulate_particles_to_dir, simulate_to_dir
 
-    for name, value in (("--radius", radius), ("--fluidity", fluidity),
+    for name, value in (("--radius", radius), ("--radius2", radius2), ("--fluidity", fluidity),
                         ("--separation-distance", separation_distance), ("--t-end", t_end),
                         ("--timeout", timeout)):
         _check_positive(name, value)
     cfg = load_config(config)
-    params = cfg.pair(**_overrides(radius, fluidity, separation_distance, formulation))
+    if cfg.packing is not None:
+        if radius is not None or radius2 is not None:
+            raise ConfigError("--radius and --radius2 apply to pairs; this config gives a particle set.",
+                              path=cfg.path, field="particles", fix="edit the radii in the particle file or "
+                              "the config's radius (lattice), and leave out --radius/--radius2.")
+        factory = cfg.pair_for_radii(fluidity=fluidity, separation_distance=separation_distance,
+                                     formulation=formulation)
+        found = find_engine(engine_path)
+        _, summary = simulate_particles_to_dir(cfg.packing, factory, output, t_end=t_end or cfg.t_end,
+                                               output_interval=cfg.output_interval, engine=found,
+                                               timeout_s=timeout or cfg.timeout_s,
+                                               config={"file": str(cfg.path), "content": cfg.raw})
+        shrink = ", ".join(f"{k} {100 * v:.3g} %" for k, v in summary["linear_shrinkage_final"].items())
+        click.echo(f"{output}: {summary['particles']} particles, {summary['contacts_final']} contacts at the end, "
+                   f"mean a/R = {summary['final_neck_ratio']['mean']:.4f}, shrinkage {shrink or 'n/a'}, "
+                   f"{summary['engine_steps']} steps in {summary['wall_time_s']:.2f} s")
+        return
+    params = cfg.pair(**_overrides(radius, fluidity, separation_distance, formulation, radius2))
     found = find_engine(engine_path)
     _, summary = simulate_to_dir(params, output, t_end=t_end or cfg.t_end, output_interval=cfg.output_interval,
                                  engine=found, timeout_s=timeout or cfg.timeout_s,
@@ -125,18 +144,22 @@ def simulate(config: Path, output: Path, radius, fluidity, separation_distance, 
 @click.option("--output", "-o", type=click.Path(path_type=Path), required=True, help="Directory for the results.")
 @click.option("--formulation", type=click.Choice(["reference", "consistent"]), default=None)
 @click.option("--t-end", type=float, default=None, help="Simulated time [s].")
+@click.option("--radius2", type=float, default=None,
+              help="Radius R2 [m] of the second particle of every set (default: R; a radius2 column wins).")
 @click.option("--engine", "engine_path", default=None, help="A LIGGGHTS binary instead of the cached build.")
 @user_errors
-def batch(config: Path, table: Path, output: Path, formulation, t_end, engine_path) -> None:
-    """Simulate every parameter set of TABLE (CSV: fluidity, separation_distance, radius) in few engine launches."""
+def batch(config: Path, table: Path, output: Path, formulation, t_end, radius2, engine_path) -> None:
+    """Simulate every parameter set of TABLE (CSV: fluidity, separation_distance, radius, radius2) in few launches."""
     from sinterflow.batch import read_parameter_table, run_table
     from sinterflow.config import load_config
     from sinterflow.engine.profile import find_engine
 
     _check_positive("--t-end", t_end)
+    _check_positive("--radius2", radius2)
     cfg = load_config(config)
     rows = read_parameter_table(table)
-    summary = run_table(cfg, rows, output, formulation=formulation, t_end=t_end, engine=find_engine(engine_path))
+    summary = run_table(cfg, rows, output, formulation=formulation, t_end=t_end, engine=find_engine(engine_path),
+                        radius2=radius2)
     click.echo(f"{output}: {len(rows)} parameter sets in {summary['engine_launches']} engine launch(es), "
                f"{summary['wall_time_s']:.2f} s")
 

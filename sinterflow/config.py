@@ -224,6 +224,8 @@ class Config:
     timeout_s: float
     calibration: CalibrationSettings | None = None
     raw: dict = field(default_factory=dict, compare=False)
+    radius2: float | None = None                    # R2 [m] of a pair; None: equal spheres
+    packing: Any = None                             # a ParticleSet (particles: or lattice:), else None: a pair
 
     def values_for(self, formulation: str | None = None) -> dict[str, float]:
         """δc and C1 for a formulation: the config's, else (reference) the paper's Table 4/5."""
@@ -245,12 +247,16 @@ class Config:
     def pair(self, **overrides) -> PairParameters:
         """The pair parameters of this config, with optional overrides (radius, fluidity, formulation...)."""
         formulation = overrides.get("formulation") or self.formulation
-        values = {"radius": self.radius, "formulation": formulation}
+        values = {"radius": self.radius, "radius2": self.radius2, "formulation": formulation}
         if overrides.get("fluidity") is None or overrides.get("separation_distance") is None:
             values.update(self.values_for(formulation))
         values.update({k: v for k, v in overrides.items() if v is not None})
         return make_pair_parameters(system=self.system, material=self.material_values,
                                     fluid_limit=self.fluid_limit, **values)
+
+    def pair_for_radii(self, **overrides):
+        """A function (R1 [m], R2 [m]) -> PairParameters of this config (for particle sets of any radii)."""
+        return lambda radius1, radius2: self.pair(**{**overrides, "radius": radius1, "radius2": radius2})
 
     @property
     def fluidity(self) -> float:
@@ -263,8 +269,9 @@ class Config:
         return self.values_for()["separation_distance"]
 
 
+PARTICLE_KEYS = {"radius2", "particles", "lattice", "boundary", "box"}
 TOP_KEYS = {"material", "state", "radius", "formulation", "fluid_limit", "parameters", "t_end",
-            "output_interval", "contact", "engine", "calibration", "description"}
+            "output_interval", "contact", "engine", "calibration", "description"} | PARTICLE_KEYS
 
 
 def load_config(path: str | Path) -> Config:
@@ -309,6 +316,9 @@ def load_config(path: str | Path) -> Config:
     radius = root.number("radius", None, positive=True, unit="m")
     if radius is None and calibration is not None:
         radius = calibration.data[0].radius
+    radius2, packing = _particles(root, path, radius)
+    if radius is None and packing is not None:
+        radius = float(packing.radii.min())
     if radius is None:
         raise ConfigError("is missing.", path=path, field="radius", fix="give the particle radius in m, "
                           "e.g. radius: 32.1e-6.")
@@ -327,7 +337,72 @@ def load_config(path: str | Path) -> Config:
                   fluid_limit=fluid_limit, parameter_values=values,
                   t_end=t_end, output_interval=output_interval, system=system,
                   material_values=material_values, timeout_s=timeout_s, calibration=calibration,
-                  raw=yaml.safe_load(path.read_text()))
+                  raw=yaml.safe_load(path.read_text()), radius2=radius2, packing=packing)
+
+
+
+def _particles(root: Section, path: Path, radius: float | None) -> tuple[float | None, Any]:
+    """(radius2, ParticleSet or None) from radius2:, or particles: FILE.csv / lattice: {type, n} with
+    boundary: periodic|free (or one per axis) and box: [[xlo, xhi], [ylo, yhi], [zlo, zhi]] [m]."""
+    import numpy as np
+
+    from sinterflow.decks import particles as deck
+
+    radius2 = root.number("radius2", None, positive=True, unit="m")
+    if radius2 is not None and radius2 > 1e-2:
+        raise root.get("radius2").error(f"{radius2} m is not a powder particle radius.",
+                                        fix="give the radius in metres, e.g. 16.05e-6 for 16.05 µm.")
+    file_node, lattice_node = root.get("particles"), root.get("lattice")
+    if file_node is None and lattice_node is None:
+        for key in ("boundary", "box"):
+            if root.get(key) is not None:
+                raise root.get(key).error("applies to particle sets only.", fix="add particles: FILE.csv or "
+                                          "lattice: {type: sc, n: [4, 4, 4]}, or remove it.")
+        return radius2, None
+    for node in (radius2 is not None and root.get("radius2"), file_node is not None and lattice_node):
+        if node:
+            raise node.error("cannot be combined with particles:/lattice: (radii come from the particle set).",
+                             fix="keep one way of giving the particles.")
+    boundary = root.get("boundary")
+    names = ["free"] * 3
+    if boundary is not None:
+        values = boundary.value if isinstance(boundary.value, list) else [boundary] * 3
+        if len(values) != 3 or any(v.value not in ("periodic", "free") for v in values):
+            raise boundary.error("must be periodic or free, or a list of three of them (x, y, z).",
+                                 fix="write boundary: free, or boundary: [periodic, periodic, free].")
+        names = [v.value for v in values]
+    periodic = tuple(n == "periodic" for n in names)
+    box = None
+    box_node = root.get("box")
+    if box_node is not None:
+        rows = box_node.value
+        try:
+            box = np.array([[float(v.value) for v in row.value] for row in rows], dtype=float)
+        except (TypeError, ValueError, AttributeError):
+            box = None
+        if box is None or box.shape != (3, 2) or not np.all(np.isfinite(box)) or not np.all(box[:, 1] > box[:, 0]):
+            raise box_node.error("must be [[xlo, xhi], [ylo, yhi], [zlo, zhi]] in m with lo < hi.",
+                                 fix="write e.g. box: [[0, 1.28e-4], [0, 1.28e-4], [0, 1.28e-4]].")
+    if file_node is not None:
+        if not isinstance(file_node.value, str):
+            raise file_node.error("must be the path of a CSV file.", fix="write particles: chain.csv.")
+        csv_path = (path.parent / file_node.value).resolve()
+        return None, deck.read_particles_csv(csv_path, periodic=periodic, box=box)
+    sec = Section(lattice_node, {"type", "n"})
+    kind = sec.choice("type", "sc", deck.LATTICES)
+    n_node = sec.get("n")
+    counts = n_node.value if n_node is not None and isinstance(n_node.value, list) else [n_node] * 3
+    if n_node is None or len(counts) != 3 or any(isinstance(c.value, bool) or not isinstance(c.value, int)
+                                                 or c.value < 1 for c in counts):
+        raise (n_node or lattice_node).error("must be a whole number >= 1 or three of them (x, y, z).",
+                                             fix="write n: [4, 4, 4].")
+    if radius is None:
+        raise ConfigError("is missing.", path=path, field="radius", fix="give the lattice's particle radius in m.")
+    if box is not None:
+        raise box_node.error("is set by the lattice.", fix="remove box: (periodic lattices get their own box).")
+    packing = deck.lattice(kind, tuple(int(c.value) for c in counts), radius, periodic=periodic)
+    deck.validate(packing, path=path)
+    return None, packing
 
 
 def _values(sec: Section) -> dict[str, float]:

@@ -99,7 +99,7 @@ class ParticleRun:
         c = self.contacts
         ratio = np.where(c.in_contact, self.neck_ratio, np.nan)
         lengths = self.edge_lengths()
-        free = [axis for axis in range(3) if not self.particles.periodic[axis]]
+        free = [axis for axis in range(3) if not self.particles.periodic[axis] and lengths[0, axis] > 0]
         shrinkage = (lengths[0] - lengths[-1]) / np.where(lengths[0] > 0, lengths[0], np.nan)
         count = c.in_contact.sum(axis=0)
         return {
@@ -198,11 +198,11 @@ def vtk_points(positions: np.ndarray, radii: np.ndarray, time_s: float) -> str:
     n = len(radii)
     lines = ["# vtk DataFile Version 3.0", f"sinterflow particles at t = {time_s:.10g} s (SI units)", "ASCII",
              "DATASET POLYDATA", f"POINTS {n} double"]
-    lines += [f"{x!r} {y!r} {z!r}" for x, y, z in positions]
+    lines += [f"{x:.17g} {y:.17g} {z:.17g}" for x, y, z in positions]
     lines.append(f"VERTICES {n} {2 * n}")
     lines += [f"1 {i}" for i in range(n)]
     lines += [f"POINT_DATA {n}", "SCALARS radius double 1", "LOOKUP_TABLE default"]
-    lines += [repr(float(r)) for r in radii]
+    lines += [f"{r:.17g}" for r in radii]
     lines += ["SCALARS id int 1", "LOOKUP_TABLE default"] + [str(i + 1) for i in range(n)]
     return "\n".join(lines) + "\n"
 

@@ -231,11 +231,11 @@ def data_file(particles: ParticleSet, density: float, box: np.ndarray) -> str:
     lines = [f"sinterflow particles ({particles.source}); SI units", "", f"{len(particles)} atoms",
              f"{len(radii)} atom types", ""]
     for axis, name in enumerate("xyz"):
-        lines.append(f"{box[axis, 0]!r} {box[axis, 1]!r} {name}lo {name}hi")
+        lines.append(f"{box[axis, 0]:.17g} {box[axis, 1]:.17g} {name}lo {name}hi")
     lines += ["", "Atoms", ""]
     for k in range(len(particles)):
         x, y, z = particles.positions[k]
-        lines.append(f"{k + 1} {types[k]} {2.0 * particles.radii[k]!r} {density!r} {x!r} {y!r} {z!r}")
+        lines.append(f"{k + 1} {types[k]} {2.0 * particles.radii[k]:.17g} {density:.17g} {x:.17g} {y:.17g} {z:.17g}")
     return "\n".join(lines) + "\n"
 
 

@@ -10,5 +10,5 @@ parameters:
   consistent:
     separation_distance: 6.5e-7  # m (posterior mean of the Exp91D calibration, as pa12_virgin.yaml)
     fluidity: 2.7e-5             # 1/(Pa s)
-t_end: 2.5                       # s (third neighbours of the chain touch at about 2.7 s)
+t_end: 2.5                       # s (next-nearest particles of the chain touch at about 2.7 s)
 output_interval: 0.16666666666666666  # s

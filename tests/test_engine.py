@@ -21,23 +21,23 @@ def reference_pair():
 
 
 def test_reference_formulation_matches_independent_integrator(engine):
-    """Spec 4: engine and plain-Python law agree within 2e-3 in a/R over 20 s."""
+    """Spec 4: engine and plain-Python law agree over 20 s (README: within 1e-13 in a/R; measured 0)."""
     params = reference_pair()
     curve = simulate_many([params], t_end=20.0, output_interval=1 / 6, engine=engine)[0]
     check = integrate_pair(params, t_end=20.0, output_interval=1 / 6)
     assert curve.time_s[-1] == pytest.approx(20.0)
     np.testing.assert_allclose(curve.time_s, check["time_s"], rtol=1e-12, atol=1e-12)
-    assert np.max(np.abs(curve.neck_ratio - check["neck_ratio"])) < 2e-3
+    assert np.max(np.abs(curve.neck_ratio - check["neck_ratio"])) < 1e-13
     # the sanity figure of spec 3a: a/R ~ 0.163 at t = 1 s (C1 = 0.1, delta_c = 1e-7 m)
     k = int(np.argmin(np.abs(curve.time_s - 1.0)))
-    assert curve.neck_ratio[k] == pytest.approx(0.163, abs=1e-3)
+    assert curve.neck_ratio[k] == pytest.approx(0.1629, abs=1e-4)
     # the regime sequence is 1 -> 2 -> 3 and never goes back
     assert np.all(np.diff(curve.regime) >= 0)
     assert set(np.unique(curve.regime)) <= {1, 2, 3}
 
 
 def test_reference_sanity_formula_in_regime_two(engine):
-    """Spec 3a: in regime 2 delta ~ (2R*)^(2/7) 8^(-5/7) R* K t^(2/7)."""
+    """Spec 3a: in regime 2 delta ~ (2R*)^(2/7) 8^(-5/7) R* K t^(2/7) (measured within 0.33 %)."""
     params = reference_pair()
     curve = simulate_many([params], t_end=1.0, output_interval=1 / 6, engine=engine)[0]
     r_star = params.radius / 2
@@ -46,7 +46,7 @@ def test_reference_sanity_formula_in_regime_two(engine):
     t = curve.time_s[1:]
     delta = (2 * r_star) ** (2 / 7) * 8 ** (-5 / 7) * r_star * k_visc * t ** (2 / 7)
     expected = np.sqrt(delta / params.radius)
-    np.testing.assert_allclose(curve.neck_ratio[1:], expected, rtol=0.01)
+    np.testing.assert_allclose(curve.neck_ratio[1:], expected, rtol=4e-3)
 
 
 @pytest.mark.parametrize("material,radius,fluidity,separation", [
@@ -55,7 +55,8 @@ def test_reference_sanity_formula_in_regime_two(engine):
     ("PEEK", 25.0e-6, 1.0e-5, 4.5e-7),
 ])
 def test_consistent_formulation_follows_analytic_law(engine, material, radius, fluidity, separation):
-    """Spec 3b: the pair follows max(a0, a1, a2) within 2 % in a/R from the first outputs to the plateau."""
+    """Spec 3b: the pair follows max(a0, a1, a2) from the first output to the plateau (README: within 0.06 %;
+    measured 0.048-0.061 %)."""
     values = materials.material(material)
     params = make_pair_parameters(radius=radius, system=materials.system_defaults(), material=values,
                                   fluidity=fluidity, separation_distance=separation, formulation="consistent")
@@ -71,19 +72,19 @@ def test_consistent_formulation_follows_analytic_law(engine, material, radius, f
     assert t_vis < t_end  # the curve crosses all three stages
     # from the first output (here 50-120 collision times in) to the plateau
     rel = np.abs(curve.neck_ratio[1:] - expected[1:]) / expected[1:]
-    assert np.max(rel) < 0.02, f"max relative deviation {np.max(rel):.4f} at t = {t[1 + np.argmax(rel)]:.3g} s"
-    assert curve.neck_ratio[-1] == pytest.approx(plateau, rel=1e-3)
+    assert np.max(rel) < 7e-4, f"max relative deviation {np.max(rel):.4f} at t = {t[1 + np.argmax(rel)]:.3g} s"
+    assert curve.neck_ratio[-1] == pytest.approx(plateau, rel=3e-5)   # measured <= 1.8e-5
     assert 3 in curve.regime and 2 in curve.regime
 
 
 def test_automatic_time_step_is_converged(engine):
-    """Spec 4: halving dt = tc/50 changes a/R by less than 1e-4."""
+    """Spec 4: halving dt = tc/50 changes a/R by 1.3e-5 (README)."""
     base = load_config(CONFIGS_DIR / "pa12_virgin.yaml").pair()
     fine = base.with_values(timestep_fraction=base.timestep_fraction / 2)
     coarse_curve, fine_curve = simulate_many([base, fine], t_end=20.0, output_interval=1 / 6, engine=engine)
     assert fine_curve.dt < 0.51 * coarse_curve.dt
     assert fine_curve.steps > 1.9 * coarse_curve.steps
-    assert np.max(np.abs(coarse_curve.neck_ratio - fine_curve.neck_ratio)) < 1e-4
+    assert np.max(np.abs(coarse_curve.neck_ratio - fine_curve.neck_ratio)) < 1.5e-5
 
 
 def test_batch_equals_single_runs(engine, tmp_path):
@@ -114,7 +115,8 @@ def test_batch_with_different_radii_groups_launches(engine, tmp_path):
 
 
 def test_regime_change_time_between_outputs(engine):
-    """t_vis located between outputs agrees with a run that writes 100 times more often."""
+    """t_vis located between outputs lies in the output interval of a run that writes 100 times more often, in
+    which the switch is seen first (measured: 0.35 % and 0.011 % of t_vis from that output)."""
     cfg = load_config(CONFIGS_DIR / "pa12_virgin.yaml")
     for formulation in ("reference", "consistent"):
         params = cfg.pair(formulation=formulation)
@@ -122,4 +124,64 @@ def test_regime_change_time_between_outputs(engine):
             simulate_many([params], t_end=2.0, output_interval=1 / 600, engine=engine)[0]
         t_coarse = coarse.characteristic_times()["t_vis_s"]
         t_fine = fine.characteristic_times()["t_vis_first_output_s"]
-        assert t_coarse == pytest.approx(t_fine, abs=2 / 600 + 0.01 * t_fine)
+        assert t_fine - 1 / 600 - 2e-4 * t_fine <= t_coarse <= t_fine + 2e-4 * t_fine
+
+
+@pytest.mark.parametrize("config,ratio", [("reference_pair.yaml", 0.5), ("reference_pair.yaml", 2.0),
+                                          ("pa12_virgin.yaml", 0.5)])
+def test_unequal_radii_match_independent_integrator(engine, config, ratio):
+    """R1 != R2 (R* = R1 R2/(R1 + R2), D = 2R*): engine and numpy law agree as for equal spheres (measured
+    <= 1.7e-14 in a/D over 20 s), and the unequal pair differs from the equal one."""
+    cfg = load_config(CONFIGS_DIR / config)
+    equal = cfg.pair()
+    params = cfg.pair(radius2=equal.radius * ratio)
+    assert params.diameter == pytest.approx(2 * equal.radius * ratio / (1 + ratio), rel=1e-15)
+    curve = simulate_many([params], t_end=20.0, output_interval=1 / 6, engine=engine)[0]
+    check = integrate_pair(params, t_end=20.0, output_interval=1 / 6)
+    assert np.max(np.abs(curve.neck_ratio - check["neck_ratio"])) < 1e-13
+    np.testing.assert_allclose(curve.contact_radius, check["neck_radius"], rtol=1e-12, atol=1e-18)
+    assert np.allclose(curve.neck_ratio_min, curve.contact_radius / min(equal.radius, equal.radius * ratio))
+    assert not np.allclose(curve.neck_ratio, simulate_many([equal], t_end=20.0, output_interval=1 / 6,
+                                                           engine=engine)[0].neck_ratio, atol=1e-3)
+
+
+@pytest.mark.parametrize("formulation,order_effect", [("reference", 4.1e-3), ("consistent", 3.8e-4)])
+def test_unloading_stiffness_after_the_loading_branch(engine, formulation, order_effect):
+    """Issue 10: k2hat is computed from delta_p after the loading-branch update (the published order).
+
+    A degenerate pair (no sintering, C1 = 1e-12; restitution 0.9, plasticity depth 0.01, dt = tc/10) bounces
+    on the loading branch, where the order matters: the numpy law in the other order differs by 4.1e-3
+    (reference) and 3.8e-4 (consistent) in a/R, while the engine equals the numpy law in the published order.
+    """
+    base = load_config(CONFIGS_DIR / "reference_pair.yaml").pair()
+    params = base.with_values(formulation=formulation, fluidity=1e-12, timestep_fraction=0.1, restitution=0.9,
+                              plasticity_depth=0.01)
+    curve = simulate_many([params], t_end=0.3, output_interval=0.01, engine=engine)[0]
+    published = integrate_pair(params, t_end=0.3, output_interval=0.01)
+    other = integrate_pair(params, t_end=0.3, output_interval=0.01, published_order=False)
+    assert np.max(np.abs(published["neck_ratio"] - other["neck_ratio"])) == pytest.approx(order_effect, rel=0.05)
+    assert np.max(np.abs(curve.neck_ratio - published["neck_ratio"])) < 1e-12
+
+
+@pytest.mark.parametrize("value", ["2", "0.5", "-1"])
+def test_engine_rejects_an_unknown_formulation_index(engine, tmp_path, value):
+    """The formulation is an index (0 reference, 1 consistent); the C++ model stops on any other value."""
+    from sinterflow.decks.pairs import DECK_NAME, render_deck
+    from sinterflow.engine.run import run_deck
+    from sinterflow.errors import EngineError
+    from sinterflow.physics.parameters import time_grid
+
+    params = reference_pair()
+    dt, per_output, outputs = time_grid(params, 0.1, 0.1)
+    deck = render_deck([params], dt=dt, steps_per_output=per_output, outputs=outputs)
+    marker = "sinterFormulation peratomtypepair 1 0"
+    assert deck.count(marker) == 1
+    (tmp_path / DECK_NAME).write_text(deck.replace(marker, f"sinterFormulation peratomtypepair 1 {value}"))
+    with pytest.raises(EngineError) as info:
+        run_deck(engine, tmp_path, DECK_NAME, timeout_s=60)
+    text = str(info.value)
+    if value == "-1":   # below the property's bounds: LIGGGHTS' own range check
+        assert "sinterFormulation requires values between 0 and" in text
+    else:
+        assert f"model sintering: sinterFormulation for atom types 1 1 is {value}; it must be 0 (reference) or " \
+               "1 (consistent)" in text

@@ -284,6 +284,8 @@ def read_contacts(run_dir: Path, num_outputs: int) -> ContactTable:
         for j, name in enumerate(CONTACT_VALUES):
             values[name][rows, k] = block[:, 2 + j]
         in_contact[rows, k] = True
+    # the set-up force at step 0 does not write the history: a contact is in regime 1 until it says otherwise
+    values["regime"] = np.where(in_contact, np.maximum(values["regime"], 1.0), 0.0)
     return ContactTable(id1=every[:, 0], id2=every[:, 1], values=values, in_contact=in_contact, steps=dump.steps)
 
 

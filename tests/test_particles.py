@@ -171,3 +171,24 @@ def test_simulate_a_particle_config_writes_every_result(run_cli, tmp_path):
     assert "ITEM: ATOMS id type x y z radius" in (out / "atoms.dump").read_text()
     vtk = (out / "vtk" / "particles_0000.vtk").read_text()
     assert vtk.startswith("# vtk DataFile Version 3.0") and "POINTS 5 double" in vtk and "SCALARS radius double" in vtk
+
+
+def test_periodic_boundaries_wrap_contacts(engine, tmp_path):
+    """sc 3x3x3 periodic in x and y, free in z: 72 contacts (27 x 3 less the 9 that z does not wrap), those
+    across the periodic faces included; x and y contacts cannot grow in the fixed periodic box (the centres
+    cannot approach), the z columns shrink like a free chain (measured within 1e-4 of the pair at 1 s)."""
+    params = load_config(CONFIGS_DIR / "pa12_virgin.yaml").pair()
+    block = lattice("sc", (3, 3, 3), params.radius, periodic=(True, True, False))
+    run = simulate_particles(block, params, t_end=1.0, output_interval=1 / 6, engine=engine, run_dir=tmp_path)
+    pair = simulate_many([params], t_end=1.0, output_interval=1 / 6, engine=engine)[0]
+    c = run.contacts
+    assert np.all(c.in_contact) and len(c.id1) == 72
+    start = block.positions
+    step = np.abs(start[c.id1 - 1] - start[c.id2 - 1])
+    across = np.any(step > 1.5 * 2 * params.radius, axis=1)
+    assert across.sum() == 18                              # 9 wrap in x, 9 in y
+    along_z = step[:, 2] > params.radius
+    np.testing.assert_allclose(run.neck_ratio[~along_z], pair.neck_ratio[0], rtol=1e-9)
+    assert np.max(np.abs(run.neck_ratio[along_z, -1] - pair.neck_ratio[-1])) < 1e-4
+    edge = run.edge_lengths()
+    assert edge[-1, 2] < 0.9 * edge[0, 2] and np.allclose(edge[-1, :2], edge[0, :2], rtol=1e-9)

@@ -31,12 +31,21 @@ def output_error(path: Path, exc: OSError) -> OutputError:
 
 def atomic_write_text(path: str | Path, text: str) -> None:
     """Write text so that the file is either complete (fsynced, then renamed into place) or unchanged."""
+    _atomic_write(path, text, "w")
+
+
+def atomic_write_bytes(path: str | Path, data: bytes) -> None:
+    """Write bytes (e.g. a gzip stream) so that the file is either complete or unchanged."""
+    _atomic_write(path, data, "wb")
+
+
+def _atomic_write(path: str | Path, payload: str | bytes, mode: str) -> None:
     path = Path(path)
     tmp = None
     try:
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-        with os.fdopen(fd, "w") as handle:
-            handle.write(text)
+        with os.fdopen(fd, mode) as handle:
+            handle.write(payload)
             handle.flush()
             os.fsync(handle.fileno())
         os.replace(tmp, path)
@@ -67,24 +76,3 @@ def write_json(path: str | Path, data) -> None:
     """Atomically write data as indented JSON."""
     atomic_write_text(path, json.dumps(data, indent=2, default=plain) + "\n")
 
-
-def atomic_write_bytes(path: str | Path, data: bytes) -> None:
-    """Write bytes (e.g. a gzip stream) so that the file is either complete or unchanged."""
-    path = Path(path)
-    tmp = None
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-        with os.fdopen(fd, "wb") as handle:
-            handle.write(data)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, path)
-        tmp = None
-    except OSError as exc:
-        raise output_error(path, exc) from None
-    finally:
-        if tmp is not None:
-            try:
-                os.unlink(tmp)
-            except OSError:
-                pass

@@ -105,7 +105,7 @@ def test_simple_cubic_block_follows_the_pair(engine, tmp_path):
 
 def test_fcc_block_stays_symmetric_and_shrinks(engine, tmp_path):
     """A free-standing fcc block of 2x2x2 cells (63 particles, 12 contacts per bulk particle): the contacts
-    between bulk particles stay equal (measured spread 3e-13 in a/R; required 1e-6), every contact equals
+    between bulk particles stay equal (measured spread 3e-13 in a/R; the issue asks 1e-6), every contact equals
     its images under the cube's 48 symmetries, and the block shrinks monotonically."""
     params = load_config(CONFIGS_DIR / "pa12_virgin.yaml").pair()
     block = lattice("fcc", (2, 2, 2), params.radius)
@@ -119,7 +119,7 @@ def test_fcc_block_stays_symmetric_and_shrinks(engine, tmp_path):
     bulk = start & (coordination[c.id1 - 1] == 12) & (coordination[c.id2 - 1] == 12)
     assert bulk.sum() == 36
     ratio = run.neck_ratio[bulk]
-    assert np.max(ratio.max(axis=0) - ratio.min(axis=0)) < 1e-6
+    assert np.max(ratio.max(axis=0) - ratio.min(axis=0)) < 1e-11      # measured 3e-13; the issue asks 1e-6
     centre = 0.5 * (block.positions.max(axis=0) + block.positions.min(axis=0))
     cells = np.round((block.positions - centre) / (1e-3 * params.radius)).astype(int)
     where = {tuple(v): k for k, v in enumerate(cells)}
@@ -133,7 +133,7 @@ def test_fcc_block_stays_symmetric_and_shrinks(engine, tmp_path):
                 both = c.in_contact[k] & c.in_contact[j]
                 assert both.sum() == c.in_contact[k].sum()
                 worst = max(worst, float(np.max(np.abs(run.neck_ratio[k, both] - run.neck_ratio[j, both]))))
-    assert worst < 1e-6
+    assert worst < 1e-11                                               # measured 3.4e-13
     edge = run.edge_lengths()
     assert np.all(np.diff(edge, axis=0) < 0)
     assert (edge[0, 0] - edge[-1, 0]) / edge[0, 0] > 0.25   # measured 0.269 at 2 s
@@ -192,3 +192,28 @@ def test_periodic_boundaries_wrap_contacts(engine, tmp_path):
     assert np.max(np.abs(run.neck_ratio[along_z, -1] - pair.neck_ratio[-1])) < 1e-4
     edge = run.edge_lengths()
     assert edge[-1, 2] < 0.9 * edge[0, 2] and np.allclose(edge[-1, :2], edge[0, :2], rtol=1e-9)
+
+
+def test_radius2_on_the_command_line_and_in_a_batch_table(run_cli, tmp_path):
+    """--radius2 and a radius2 column: the outputs say which R each ratio is relative to and carry both radii."""
+    out = tmp_path / "unequal"
+    result = run_cli("simulate", CONFIGS_DIR / "pa12_virgin.yaml", "--output", out, "--radius2", "16.05e-6",
+                     "--t-end", "2")
+    assert result.returncode == 0, result.stderr
+    text = (out / "curve.csv").read_text()
+    assert "radius2_m: 1.605e-05" in text and "a_over_R = a/D = sqrt(delta/D)" in text
+    header = next(ln for ln in text.splitlines() if ln.startswith("time_s,")).split(",")
+    last = text.strip().splitlines()[-1].split(",")
+    a = float(last[header.index("neck_radius_m")])
+    assert float(last[header.index("a_over_Rmin")]) == pytest.approx(a / 16.05e-6, rel=1e-8)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["parameters"]["radius2"] == 16.05e-6
+    assert summary["derived"]["D_m"] == pytest.approx(2 * 32.1e-6 * 16.05e-6 / (48.15e-6), rel=1e-12)
+    table = tmp_path / "table.csv"
+    table.write_text("fluidity,separation_distance,radius2\n2.7e-5,6.5e-7,16.05e-6\n2.7e-5,6.5e-7,32.1e-6\n")
+    result = run_cli("batch", CONFIGS_DIR / "pa12_virgin.yaml", table, "--output", tmp_path / "batch", "--t-end", "2")
+    assert result.returncode == 0, result.stderr
+    sets = json.loads((tmp_path / "batch" / "batch.json").read_text())["sets"]
+    assert [s["radius2"] for s in sets] == [16.05e-6, 32.1e-6]
+    assert sets[0]["final_neck_ratio"] == pytest.approx(summary["final_neck_ratio"], rel=1e-12)
+    assert sets[0]["final_neck_ratio"] != pytest.approx(sets[1]["final_neck_ratio"], rel=1e-3)

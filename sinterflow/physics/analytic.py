@@ -65,6 +65,8 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike
 
+from sinterflow.physics.law import VISCOELASTIC_PREFACTOR
+
 __all__ = [
     "FULL_COALESCENCE_NECK_RATIO",
     "MAX_OVERLAP_FRACTION",
@@ -88,7 +90,7 @@ MAX_OVERLAP_FRACTION = 0.95
 """max_overlap fits of the modified Frenkel model use only data with a/R below this fraction of 2^(1/3)."""
 
 # Stage-2 prefactor of the paper's eq. (7): (a1/R)^7 = _VISCOELASTIC_PREFACTOR (δc/R)² (2 C1 γ t / R).
-_VISCOELASTIC_PREFACTOR = 63.0 * math.pi**3 / 16.0
+_VISCOELASTIC_PREFACTOR = VISCOELASTIC_PREFACTOR
 
 ModifiedFrenkelForm = Literal["corrected", "printed"]
 # Multiplier on the printed rate (P) of the module docstring; "corrected" reduces to Frenkel's law.

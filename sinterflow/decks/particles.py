@@ -271,19 +271,17 @@ class ContactTable:
 def read_contacts(run_dir: Path, num_outputs: int) -> ContactTable:
     """The per-contact table of the run's local dump (contacts keyed by their atom ids, no layout assumed)."""
     dump = read_contact_dump(Path(run_dir) / CONTACT_DUMP_NAME, num_outputs)
-    ids = [b[:, :2].astype(np.int64) for b in dump.blocks]
-    every = np.unique(np.concatenate(ids), axis=0) if any(len(i) for i in ids) else np.zeros((0, 2), np.int64)
-    key = {(int(a), int(b)): c for c, (a, b) in enumerate(every)}
+    ids = dump.rows[:, :2].astype(np.int64)
+    every, contact = np.unique(ids, axis=0, return_inverse=True) if len(ids) else (np.zeros((0, 2), np.int64),
+                                                                                   np.zeros(0, np.int64))
+    contact = contact.reshape(-1)
+    output = dump.block_of_row()
     shape = (len(every), num_outputs)
     values = {name: np.zeros(shape) for name in CONTACT_VALUES}
     in_contact = np.zeros(shape, dtype=bool)
-    for k, block in enumerate(dump.blocks):
-        if not len(block):
-            continue
-        rows = np.array([key[(int(a), int(b))] for a, b in block[:, :2]])
-        for j, name in enumerate(CONTACT_VALUES):
-            values[name][rows, k] = block[:, 2 + j]
-        in_contact[rows, k] = True
+    for j, name in enumerate(CONTACT_VALUES):
+        values[name][contact, output] = dump.rows[:, 2 + j]
+    in_contact[contact, output] = True
     # the set-up force at step 0 does not write the history: a contact is in regime 1 until it says otherwise
     values["regime"] = np.where(in_contact, np.maximum(values["regime"], 1.0), 0.0)
     return ContactTable(id1=every[:, 0], id2=every[:, 1], values=values, in_contact=in_contact, steps=dump.steps)
@@ -297,4 +295,4 @@ def read_positions(run_dir: Path, num_particles: int, num_outputs: int) -> tuple
             raise EngineError(f"The atom dump {ATOM_DUMP_NAME} holds {len(block)} of the {num_particles} particles: "
                               "particles were lost.", run_dir=Path(run_dir),
                               fix="enlarge the box on free axes or check the particle file.")
-    return dump.steps, np.stack([b[:, 2:5] for b in dump.blocks])
+    return dump.steps, dump.rows[:, 2:5].reshape(num_outputs, num_particles, 3)

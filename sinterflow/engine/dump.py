@@ -56,10 +56,20 @@ def atom_dump_command(name: str, every: int, path: str) -> str:
 
 @dataclass
 class DumpBlocks:
-    """Steps and one (rows, columns) array per output block of a dump."""
+    """Steps, all rows of all output blocks in one (rows, columns) array, and each block's first row."""
 
     steps: np.ndarray
-    blocks: list[np.ndarray]
+    rows: np.ndarray
+    starts: np.ndarray    # block k is rows[starts[k]:starts[k + 1]]; len(starts) = outputs + 1
+
+    @property
+    def blocks(self) -> list[np.ndarray]:
+        """One array per output block."""
+        return [self.rows[a:b] for a, b in zip(self.starts[:-1], self.starts[1:])]
+
+    def block_of_row(self) -> np.ndarray:
+        """The output index of every row."""
+        return np.repeat(np.arange(len(self.steps)), np.diff(self.starts))
 
 
 def _missing(path: Path) -> EngineError:
@@ -68,12 +78,13 @@ def _missing(path: Path) -> EngineError:
 
 
 def read_blocks(path: Path, num_outputs: int, num_columns: int) -> DumpBlocks:
-    """The first num_outputs blocks of a LIGGGHTS local or custom dump, each as a float array."""
+    """The first num_outputs blocks of a LIGGGHTS local or custom dump, parsed in one pass."""
     path = Path(path)
     if not path.is_file():
         raise _missing(path)
     steps: list[int] = []
-    blocks: list[np.ndarray] = []
+    counts: list[int] = []
+    data: list[str] = []
     try:
         with open(path) as handle:
             lines = iter(handle)
@@ -85,14 +96,14 @@ def read_blocks(path: Path, num_outputs: int, num_columns: int) -> DumpBlocks:
                 count = int(next(lines))
                 while not next(lines).startswith(("ITEM: ENTRIES", "ITEM: ATOMS")):
                     pass
-                text = "".join(next(lines) for _ in range(count))
-                values = np.array(text.split(), dtype=float)
-                if values.size != count * num_columns:
-                    raise ValueError(f"{values.size} values for {count} rows of {num_columns} columns")
+                data.extend(next(lines) for _ in range(count))
                 steps.append(step)
-                blocks.append(values.reshape(count, num_columns))
+                counts.append(count)
                 if len(steps) >= num_outputs:
                     break
+        values = np.array(" ".join(data).split(), dtype=float)
+        if values.size != sum(counts) * num_columns:
+            raise ValueError(f"{values.size} values for {sum(counts)} rows of {num_columns} columns")
     except (StopIteration, ValueError, IndexError) as exc:
         raise EngineError(f"The dump {path.name} is truncated or malformed in output block {len(steps)} "
                           f"({type(exc).__name__}: {exc or 'end of file'}).", run_dir=path.parent,
@@ -100,21 +111,25 @@ def read_blocks(path: Path, num_outputs: int, num_columns: int) -> DumpBlocks:
     if len(steps) < num_outputs:
         raise EngineError(f"The dump {path.name} holds {len(steps)} outputs, {num_outputs} were expected: the run "
                           "ended early.", run_dir=path.parent, fix="read the engine log in that directory.")
-    return DumpBlocks(np.asarray(steps), blocks)
+    starts = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    return DumpBlocks(np.asarray(steps), values.reshape(-1, num_columns), starts)
 
 
 def read_contact_dump(path: Path, num_outputs: int) -> DumpBlocks:
-    """Per-output arrays of CONTACT_COLUMNS, each contact once (id1 < id2), sorted by (id1, id2)."""
+    """CONTACT_COLUMNS per output, each contact once per output (id1 < id2), sorted by (id1, id2) in a block."""
     dump = read_blocks(path, num_outputs, len(CONTACT_COLUMNS))
-    for k, block in enumerate(dump.blocks):
-        if len(block):
-            ids = np.sort(block[:, :2], axis=1)
-            block = np.column_stack([ids, block[:, 2:]])
-            _, first = np.unique(ids, axis=0, return_index=True)   # a contact listed twice (MPI ghosts) once
-            dump.blocks[k] = block[np.sort(first)]
-            order = np.lexsort((dump.blocks[k][:, 1], dump.blocks[k][:, 0]))
-            dump.blocks[k] = dump.blocks[k][order]
-    return dump
+    rows = dump.rows
+    if not len(rows):
+        return dump
+    rows[:, :2] = np.sort(rows[:, :2], axis=1)
+    block = dump.block_of_row()
+    order = np.lexsort((rows[:, 1], rows[:, 0], block))
+    rows, block = rows[order], block[order]
+    keep = np.ones(len(rows), dtype=bool)   # a contact listed twice in one output (MPI ghosts) is kept once
+    keep[1:] = (block[1:] != block[:-1]) | np.any(rows[1:, :2] != rows[:-1, :2], axis=1)
+    rows, block = rows[keep], block[keep]
+    starts = np.searchsorted(block, np.arange(len(dump.steps) + 1))
+    return DumpBlocks(dump.steps, rows, starts)
 
 
 def read_local_dump(path: Path, pair_atoms: list[tuple[int, int]], num_outputs: int) -> dict[str, np.ndarray]:
@@ -124,20 +139,19 @@ def read_local_dump(path: Path, pair_atoms: list[tuple[int, int]], num_outputs: 
     shape = (len(pair_atoms), num_outputs)
     out = {name: np.zeros(shape) for name in CONTACT_VALUES}
     out["in_contact"] = np.zeros(shape, dtype=bool)
-    for k, block in enumerate(dump.blocks):
-        for row in block:
-            pair = index.get((int(row[0]), int(row[1])))
-            if pair is None:
-                continue
-            for j, name in enumerate(CONTACT_VALUES):
-                out[name][pair, k] = row[2 + j]
-            out["in_contact"][pair, k] = True
+    pair = np.array([index.get((int(a), int(b)), -1) for a, b in dump.rows[:, :2]], dtype=np.int64)
+    known = pair >= 0
+    output = dump.block_of_row()[known]
+    pair = pair[known]
+    for j, name in enumerate(CONTACT_VALUES):
+        out[name][pair, output] = dump.rows[known, 2 + j]
+    out["in_contact"][pair, output] = True
     out["step"] = dump.steps
     return out
 
 
 def read_atom_dump(path: Path, num_outputs: int) -> DumpBlocks:
-    """Per-output arrays of ATOM_COLUMNS (rows sorted by id)."""
+    """ATOM_COLUMNS per output, rows sorted by id within each block."""
     dump = read_blocks(path, num_outputs, len(ATOM_COLUMNS))
-    dump.blocks = [b[np.argsort(b[:, 0], kind="stable")] for b in dump.blocks]
-    return dump
+    order = np.lexsort((dump.rows[:, 0], dump.block_of_row()))
+    return DumpBlocks(dump.steps, dump.rows[order], dump.starts)

@@ -152,9 +152,12 @@ def plot_particle_run(run, path: Path) -> None:
     shown = np.linspace(0, len(ratio) - 1, min(len(ratio), 300)).astype(int) if len(ratio) else []
     for m in shown:
         ax.plot(run.time_s, ratio[m], color="0.6", lw=0.5)
+    initial = c.in_contact[:, 0]
     with np.errstate(all="ignore"):
-        mean = np.nanmean(ratio, axis=0)
-    ax.plot(run.time_s, mean, "k-", lw=1.8, label=f"mean of {len(ratio)} contacts")
+        mean = np.nanmean(ratio[initial], axis=0)
+    ax.plot(run.time_s, mean, "k-", lw=1.8, label=f"mean of the {int(initial.sum())} initial contacts")
+    if (~initial).any():
+        ax.plot([], [], color="0.6", lw=0.5, label=f"grey: each contact ({len(ratio)} in all)")
     ax.set_xlabel("time t [s]")
     ax.set_ylabel("neck ratio a/D = sqrt(δ/D) [-] (a/R for equal spheres)")
     ax.set_title(f"{len(run.particles)} particles ({run.particles.source})", fontsize=9)

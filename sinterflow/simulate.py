@@ -198,7 +198,7 @@ def simulate_particles(particles: ParticleSet, params: PairParameters | PairFact
     if len(densities) != 1:
         raise ConfigError("the particles must share one density.", field="density", fix="use one material.")
     # the time step resolves the collisions of every radius pair that touches at the start
-    near, _ = particles_deck._neighbour_pairs(particles)
+    near, _ = particles_deck.neighbour_pairs(particles)
     classes = {tuple(sorted((int(types[i]) - 1, int(types[j]) - 1))) for i, j in near} or {(0, 0)}
     grids = [time_grid(matrix[i][j], t_end, output_interval) for i, j in sorted(classes)]
     dt, per_output, outputs = min(grids, key=lambda g: g[0])

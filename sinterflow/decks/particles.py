@@ -154,7 +154,7 @@ def lattice(kind: str, counts: tuple[int, int, int], radius: float, *,
                        source=f"lattice {kind} {'x'.join(str(k) for k in n)}")
 
 
-def _neighbour_pairs(particles: ParticleSet) -> tuple[np.ndarray, np.ndarray]:
+def neighbour_pairs(particles: ParticleSet) -> tuple[np.ndarray, np.ndarray]:
     """(pairs (M, 2), centre distances (M,)) of every two particles closer than R_i + R_j + R_max."""
     from scipy.spatial import cKDTree
 
@@ -210,7 +210,7 @@ def validate(particles: ParticleSet, *, path: Path | str | None = None, first_li
     elif any(particles.periodic):
         raise _fail("periodic boundaries need a box.", "add box: [[xlo, xhi], [ylo, yhi], [zlo, zhi]] in m.",
                     path=path, field="box")
-    pairs, distance = _neighbour_pairs(particles)
+    pairs, distance = neighbour_pairs(particles)
     touch = particles.radii[pairs[:, 0]] + particles.radii[pairs[:, 1]] if len(pairs) else np.zeros(0)
     closest = (1.0 - INITIAL_OVERLAP) * touch * (1.0 - OVERLAP_TOLERANCE)
     overlapping = np.nonzero(distance < closest)[0]

@@ -157,6 +157,11 @@ def batch(config: Path, table: Path, output: Path, formulation, t_end, radius2, 
     _check_positive("--t-end", t_end)
     _check_positive("--radius2", radius2)
     cfg = load_config(config)
+    if cfg.packing is not None:
+        from sinterflow.errors import ConfigError
+
+        raise ConfigError("batch runs parameter sets of a pair; this config gives a particle set.", path=cfg.path,
+                          field="particles", fix="use `sinterflow simulate` for particle sets, or a pair config.")
     rows = read_parameter_table(table)
     summary = run_table(cfg, rows, output, formulation=formulation, t_end=t_end, engine=find_engine(engine_path),
                         radius2=radius2)

@@ -119,11 +119,16 @@ class ParticleRun:
         }
 
 
+def _format_rows(table: np.ndarray, fmt: str) -> list[str]:
+    """One CSV line per row of a float table (plain Python floats format several times faster than numpy's)."""
+    return [fmt % row for row in map(tuple, table.tolist())]
+
+
 def _csv_bytes(path_stem: Path, header: list[str], rows: list[str]) -> tuple[Path, bytes | str]:
     text = "\n".join(header + rows) + "\n"
     if len(rows) > COMPRESS_ABOVE_ROWS:
         buffer = io.BytesIO()
-        with gzip.GzipFile(fileobj=buffer, mode="wb", mtime=0) as handle:
+        with gzip.GzipFile(fileobj=buffer, mode="wb", mtime=0, compresslevel=1) as handle:   # speed over size
             handle.write(text.encode())
         return path_stem.with_suffix(".csv.gz"), buffer.getvalue()
     return path_stem.with_suffix(".csv"), text
@@ -139,18 +144,14 @@ def _write(path: Path, payload: bytes | str) -> None:
 def write_contacts_csv(run: ParticleRun, output_dir: Path) -> str:
     """contacts.csv (gzipped when large): one row per contact per output while in contact."""
     c = run.contacts
-    r1, r2 = run.radius1, run.radius2
-    neck = run.neck_radius
-    ratio = run.neck_ratio
-    rmin = np.minimum(r1, r2)
-    rstar = run.diameter / 2.0
-    rows = []
-    for k, t in enumerate(run.time_s):
-        for m in np.nonzero(c.in_contact[:, k])[0]:
-            rows.append(f"{t:.10g},{c.id1[m]},{c.id2[m]},{r1[m]:.10g},{r2[m]:.10g},{c.values['overlap'][m, k]:.10g},"
-                        f"{c.values['plastic_overlap'][m, k]:.10g},{int(c.values['regime'][m, k])},"
-                        f"{c.values['normal_force'][m, k]:.10g},{neck[m, k]:.10g},{ratio[m, k]:.10g},"
-                        f"{neck[m, k] / rmin[m]:.10g},{neck[m, k] / rstar[m]:.10g}")
+    output, m = np.nonzero(c.in_contact.T)      # rows ordered by output, then by contact
+    neck = run.neck_radius[m, output]
+    r1, r2 = run.radius1[m], run.radius2[m]
+    table = np.column_stack([run.time_s[output], c.id1[m], c.id2[m], r1, r2, c.values["overlap"][m, output],
+                             c.values["plastic_overlap"][m, output], c.values["regime"][m, output],
+                             c.values["normal_force"][m, output], neck, run.neck_ratio[m, output],
+                             neck / np.minimum(r1, r2), neck / (run.diameter[m] / 2.0)])
+    rows = _format_rows(table, "%.10g,%d,%d,%.10g,%.10g,%.10g,%.10g,%d,%.10g,%.10g,%.10g,%.10g,%.10g")
     header = ["# sinterflow per-contact neck growth of a many-particle run (one row per contact and output)",
               "# units: " + ", ".join(f"{n} [{u}]" for n, u in CONTACT_CSV_COLUMNS),
               f"# ratios: {NECK_RATIO_DEFINITION}",
@@ -163,9 +164,10 @@ def write_contacts_csv(run: ParticleRun, output_dir: Path) -> str:
 
 def write_positions_csv(run: ParticleRun, output_dir: Path) -> str:
     """positions.csv (gzipped when large): every particle's centre at every output."""
-    radii = run.particles.radii
-    rows = [f"{t:.10g},{i + 1},{x:.17g},{y:.17g},{z:.17g},{radii[i]:.10g}"
-            for k, t in enumerate(run.time_s) for i, (x, y, z) in enumerate(run.positions[k])]
+    n = len(run.particles)
+    table = np.column_stack([np.repeat(run.time_s, n), np.tile(np.arange(1, n + 1), len(run.time_s)),
+                             run.positions.reshape(-1, 3), np.tile(run.particles.radii, len(run.time_s))])
+    rows = _format_rows(table, "%.10g,%d,%.17g,%.17g,%.17g,%.10g")
     header = ["# sinterflow particle centres of a many-particle run",
               "# units: time_s [s], id [1], x_m [m], y_m [m], z_m [m], radius_m [m]", "time_s,id,x_m,y_m,z_m,radius_m"]
     path, payload = _csv_bytes(output_dir / "positions", header, rows)

@@ -172,3 +172,41 @@ def test_unknown_engine_failure_keeps_nothing_that_looks_like_a_result(tmp_path)
         f"ITEM: ATOMS {columns}\n1 1 0 0 0 3.21e-05 0 0 0\n")
     with pytest.raises(EngineError, match="holds 1 of the 2 particles"):
         deck.read_positions(tmp_path, 2, 1)
+
+
+def test_large_contact_tables_are_gzipped(tmp_path, monkeypatch):
+    """contacts.csv becomes contacts.csv.gz above COMPRESS_ABOVE_ROWS rows; the header still names the units."""
+    import gzip
+
+    from sinterflow import contacts
+    from sinterflow.contacts import ParticleRun, write_contacts_csv
+
+    monkeypatch.setattr(contacts, "COMPRESS_ABOVE_ROWS", 2000)
+    params = load_config(CONFIGS_DIR / "pa12_virgin.yaml").pair()
+    block = deck.lattice("sc", (5, 5, 5), R)             # 3 x 4 x 5 x 5 = 300 contacts
+    pairs, _ = deck.neighbour_pairs(block)
+    assert len(pairs) == 300
+    outputs = 2000 // len(pairs) + 2
+    overlap = np.full((len(pairs), outputs), 2e-5 * R)
+    table = deck.ContactTable(id1=pairs[:, 0] + 1, id2=pairs[:, 1] + 1,
+                              values={"overlap": overlap, "plastic_overlap": 0 * overlap,
+                                      "regime": 1 + 0 * overlap, "normal_force": 0 * overlap},
+                              in_contact=np.ones_like(overlap, dtype=bool), steps=np.arange(outputs))
+    run = ParticleRun(particles=block, radius_classes=np.array([R]), matrix=[[params]],
+                      time_s=np.arange(outputs) * 0.1, contacts=table,
+                      positions=np.repeat(block.positions[None], outputs, axis=0), dt=1e-5, steps=outputs)
+    assert write_contacts_csv(run, tmp_path) == "contacts.csv.gz"
+    lines = gzip.decompress((tmp_path / "contacts.csv.gz").read_bytes()).decode().splitlines()
+    assert lines[1].startswith("# units: time_s [s], id1 [1]") and len(lines) == 5 + len(pairs) * outputs
+    assert float(lines[-1].split(",")[10]) == pytest.approx(np.sqrt(2e-5), rel=1e-9)
+    monkeypatch.setattr(contacts, "COMPRESS_ABOVE_ROWS", len(lines))
+    assert write_contacts_csv(run, tmp_path) == "contacts.csv"
+    assert (tmp_path / "contacts.csv").read_text().splitlines() == lines
+
+
+def test_batch_refuses_a_particle_config(run_cli, tmp_path):
+    table = write(tmp_path, "fluidity\n2.7e-5\n", "table.csv")
+    out = tmp_path / "out"
+    result = run_cli("batch", particle_config(tmp_path, GOOD), table, "--output", out)
+    assert_clear_error(result, "this config gives a particle set", field="particles")
+    assert result.returncode == 2 and not out.exists()

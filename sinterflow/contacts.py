@@ -200,11 +200,11 @@ def vtk_points(positions: np.ndarray, radii: np.ndarray, time_s: float) -> str:
     n = len(radii)
     lines = ["# vtk DataFile Version 3.0", f"sinterflow particles at t = {time_s:.10g} s (SI units)", "ASCII",
              "DATASET POLYDATA", f"POINTS {n} double"]
-    lines += [f"{x:.17g} {y:.17g} {z:.17g}" for x, y, z in positions]
+    lines += ["%.17g %.17g %.17g" % xyz for xyz in map(tuple, positions.tolist())]
     lines.append(f"VERTICES {n} {2 * n}")
     lines += [f"1 {i}" for i in range(n)]
     lines += [f"POINT_DATA {n}", "SCALARS radius double 1", "LOOKUP_TABLE default"]
-    lines += [f"{r:.17g}" for r in radii]
+    lines += ["%.17g" % r for r in radii.tolist()]
     lines += ["SCALARS id int 1", "LOOKUP_TABLE default"] + [str(i + 1) for i in range(n)]
     return "\n".join(lines) + "\n"
 

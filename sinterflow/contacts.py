@@ -109,6 +109,7 @@ class ParticleRun:
             "radius_classes_m": self.radius_classes.tolist(),
             "contacts_initial": int(count[0]), "contacts_final": int(count[-1]),
             "contacts_ever": int(len(c.id1)),
+            "contacts_opened": int(np.sum(c.in_contact[:, 0] & ~c.in_contact[:, -1])),   # initial ones lost
             "coordination_final": float(2.0 * count[-1] / len(self.particles)),
             "neck_ratio_definition": NECK_RATIO_DEFINITION,
             "final_neck_ratio": {"mean": float(np.nanmean(ratio[:, -1])), "min": float(np.nanmin(ratio[:, -1])),

@@ -150,7 +150,7 @@ def test_simulate_a_particle_config_writes_every_result(run_cli, tmp_path):
                  "vtk/particles_0000.vtk"):
         assert (out / name).is_file(), name
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["particles"] == 5 and summary["contacts_initial"] == 4
+    assert summary["particles"] == 5 and summary["contacts_initial"] == 4 and summary["contacts_opened"] == 0
     assert summary["radius_classes_m"] == [24.0e-6, 32.1e-6]
     assert 0.2 < summary["linear_shrinkage_final"]["x"] < 0.6
     lines = (out / "contacts.csv").read_text().splitlines()

@@ -119,9 +119,9 @@ def engine_info(as_json: bool, engine_path: str | None) -> None:
             click.echo(f"{key}: {value}")
 
 
-def _overrides(radius, fluidity, separation_distance, formulation) -> dict:
+def _overrides(radius, fluidity, separation_distance, formulation, radius2=None) -> dict:
     return {"radius": radius, "fluidity": fluidity, "separation_distance": separation_distance,
-            "formulation": formulation}
+            "formulation": formulation, "radius2": radius2}
 
 
 def _check_positive(name: str, value: float | None) -> None:
@@ -136,7 +136,7 @@ def _check_options(**options: float | None) -> None:
     """Check --radius, --t-end, ... against the bounds of the config keys they override."""
     from sinterflow.config import check_option
 
-    keys = {"radius": "radius", "fluidity": "parameters.fluidity",
+    keys = {"radius": "radius", "radius2": "radius2", "fluidity": "parameters.fluidity",
             "separation_distance": "parameters.separation_distance", "t_end": "t_end", "timeout": "engine.timeout_s"}
     for name, value in options.items():
         check_option(keys[name], value, "--" + name.replace("_", "-"))
@@ -207,7 +207,8 @@ def _check_calibration_runs(cfg, formulation: str | None) -> None:
 @main.command()
 @click.argument("config", type=click.Path(path_type=Path))
 @click.option("--output", "-o", type=click.Path(path_type=Path), required=True, help="Directory for the results.")
-@click.option("--radius", type=float, default=None, help="Particle radius R [m].")
+@click.option("--radius", type=float, default=None, help="Particle radius R [m] (R1 of an unequal pair).")
+@click.option("--radius2", type=float, default=None, help="Radius R2 [m] of the second particle (default: R).")
 @click.option("--fluidity", type=float, default=None, help="Fluidity C1 [1/(Pa s)].")
 @click.option("--separation-distance", type=float, default=None, help="Separation distance δc [m].")
 @click.option("--formulation", type=click.Choice(["reference", "consistent"]), default=None,
@@ -217,23 +218,49 @@ def _check_calibration_runs(cfg, formulation: str | None) -> None:
 @click.option("--engine", "engine_path", default=None, help="A LIGGGHTS binary instead of the cached build.")
 @_MATERIALS_OPTION
 @user_errors
-def simulate(config: Path, output: Path, radius, fluidity, separation_distance, formulation, t_end, timeout,
-             engine_path, materials_file) -> None:
-    """Simulate one particle pair and write curve.csv, summary.json and curve.png to OUTPUT.
+def simulate(config: Path, output: Path, radius, radius2, fluidity, separation_distance, formulation, t_end,
+             timeout, engine_path, materials_file) -> None:
+    """Simulate a particle pair (curve.csv) or a config's particle set (contacts.csv, ...) into OUTPUT.
 
     CONFIG is a YAML file, or the name of a shipped config (e.g. pa12_virgin) when no such file exists.
     """
     from sinterflow.config import check_run, load_config
     from sinterflow.engine.profile import find_engine
-    from sinterflow.simulate import simulate_to_dir
+    from sinterflow.errors import ConfigError
+    from sinterflow.simulate import simulate_particles_to_dir, simulate_to_dir
 
-    _check_options(radius=radius, fluidity=fluidity, separation_distance=separation_distance, t_end=t_end,
-                   timeout=timeout)
+    _check_options(radius=radius, radius2=radius2, fluidity=fluidity, separation_distance=separation_distance,
+                   t_end=t_end, timeout=timeout)
+    from sinterflow.decks import particles as particles_deck
     from sinterflow.engine.run import LAUNCH_NAME, LOG_NAME, SCREEN_NAME
     from sinterflow.simulate import DECK_NAME, DUMP_NAME
 
     cfg = load_config(_config_path(config), materials_file=materials_file, need_data=False)
-    params = cfg.pair(**_overrides(radius, fluidity, separation_distance, formulation))
+    if cfg.packing is not None:
+        if radius is not None or radius2 is not None:
+            raise ConfigError("--radius and --radius2 apply to pairs; this config gives a particle set.",
+                              path=cfg.path, field="particles", fix="edit the radii in the particle file or "
+                              "the config's radius (lattice), and leave out --radius/--radius2.")
+        factory = cfg.pair_for_radii(fluidity=fluidity, separation_distance=separation_distance,
+                                     formulation=formulation)
+        found = find_engine(engine_path)
+        _check_output(output, create=True)
+        results = ("summary.json", "contacts.csv", "contacts.csv.gz", "positions.csv", "block.csv",
+                   "particles.png", "particles.pdf", "particles.svg", "vtk")
+        engine_files = (particles_deck.DECK_NAME, particles_deck.DATA_NAME, particles_deck.CONTACT_DUMP_NAME,
+                        particles_deck.ATOM_DUMP_NAME, LOG_NAME, SCREEN_NAME, LAUNCH_NAME)
+        with claimed(output, "simulate", (*results, *engine_files), results,
+                     signature=("summary.json", particles_deck.DECK_NAME)):
+            _, summary = simulate_particles_to_dir(cfg.packing, factory, output, t_end=t_end or cfg.t_end,
+                                                   output_interval=cfg.output_interval, engine=found,
+                                                   timeout_s=timeout or cfg.timeout_s,
+                                                   config={"file": str(cfg.path), "content": cfg.raw})
+        shrink = ", ".join(f"{k} {100 * v:.3g} %" for k, v in summary["linear_shrinkage_final"].items())
+        click.echo(f"{output}: {summary['particles']} particles, {summary['contacts_final']} contacts at the end, "
+                   f"mean a/R = {summary['final_neck_ratio']['mean']:.4f}, shrinkage {shrink or 'n/a'}, "
+                   f"{summary['engine_steps']} steps in {summary['wall_time_s']:.2f} s")
+        return
+    params = cfg.pair(**_overrides(radius, fluidity, separation_distance, formulation, radius2))
     check_run(params, t_end or cfg.t_end, cfg.output_interval, path=cfg.path)
     found = find_engine(engine_path)
     _check_output(output, create=True)
@@ -257,26 +284,34 @@ def simulate(config: Path, output: Path, radius, fluidity, separation_distance, 
 @click.option("--output", "-o", type=click.Path(path_type=Path), required=True, help="Directory for the results.")
 @click.option("--formulation", type=click.Choice(["reference", "consistent"]), default=None)
 @click.option("--t-end", type=float, default=None, help="Simulated time [s].")
+@click.option("--radius2", type=float, default=None,
+              help="Radius R2 [m] of the second particle of every set (default: R; a radius2 column wins).")
 @click.option("--engine", "engine_path", default=None, help="A LIGGGHTS binary instead of the cached build.")
 @_MATERIALS_OPTION
 @user_errors
-def batch(config: Path, table: Path, output: Path, formulation, t_end, engine_path, materials_file) -> None:
-    """Simulate every parameter set of TABLE (CSV: fluidity, separation_distance, radius) in few engine launches."""
+def batch(config: Path, table: Path, output: Path, formulation, t_end, radius2, engine_path, materials_file) -> None:
+    """Simulate every parameter set of TABLE (CSV: fluidity, separation_distance, radius, radius2) in few launches."""
     from sinterflow.batch import read_parameter_table, run_table
     from sinterflow.config import check_run, load_config
     from sinterflow.engine.profile import find_engine
 
-    _check_options(t_end=t_end)
+    _check_options(t_end=t_end, radius2=radius2)
     cfg = load_config(_config_path(config), materials_file=materials_file, need_data=False)
+    if cfg.packing is not None:
+        from sinterflow.errors import ConfigError
+
+        raise ConfigError("batch runs parameter sets of a pair; this config gives a particle set.", path=cfg.path,
+                          field="particles", fix="use `sinterflow simulate` for particle sets, or a pair config.")
     rows = read_parameter_table(table)
     for number, row in enumerate(rows, start=2):
-        check_run(cfg.pair(formulation=formulation, **row), t_end or cfg.t_end, cfg.output_interval,
+        row_params = {"radius2": radius2, **row} if radius2 is not None else row
+        check_run(cfg.pair(formulation=formulation, **row_params), t_end or cfg.t_end, cfg.output_interval,
                   where=f"{table}, row {number}", path=cfg.path)
     _check_output(output, create=True)
     found = find_engine(engine_path)
     with claimed(output, "batch", ("batch.json", "curves.csv", "engine"), ("batch.json", "curves.csv"),
                  signature=("batch.json", "engine")):
-        summary = run_table(cfg, rows, output, formulation=formulation, t_end=t_end, engine=found)
+        summary = run_table(cfg, rows, output, formulation=formulation, t_end=t_end, engine=found, radius2=radius2)
     click.echo(f"{output}: {len(rows)} parameter sets in {summary['engine_launches']} engine launch(es), "
                f"{summary['wall_time_s']:.2f} s")
 

@@ -101,3 +101,4 @@ def plain(value):
 def write_json(path: str | Path, data) -> None:
     """Atomically write data as indented JSON."""
     atomic_write_text(path, json.dumps(data, indent=2, default=plain) + "\n")
+

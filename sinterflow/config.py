@@ -107,8 +107,8 @@ KEYS: tuple[Key, ...] = (
         "m", low=1e-7, high=1e-3, why=_RADIUS_WHY),
     Key("particles", "string", None, "a CSV of particles (columns x, y, z, radius in m), relative to the config, "
         "instead of a pair"),
-    Key("lattice", "block", None, "a generated lattice {type: sc|fcc, n: [nx, ny, nz], spacing} instead of a pair"),
-    Key("boundary", "block", None, "with particles/lattice: periodic|free, or one per axis [x, y, z]",
+    Key("lattice", "block", None, "a generated lattice {type: sc or fcc, n: [nx, ny, nz]} of spheres of `radius` instead of a pair"),
+    Key("boundary", "block", None, "with particles/lattice: periodic or free, or one per axis [x, y, z]",
         type_text="string or list"),
     Key("box", "block", None, "with particles/lattice: [[xlo, xhi], [ylo, yhi], [zlo, zhi]] in m", type_text="list"),
     Key("formulation", "choice", "consistent", "rate formulation of the contact law", choices=FORMULATIONS),
@@ -517,7 +517,7 @@ def _particles(root: Section, path: Path, radius: float | None) -> tuple[float |
 
     from sinterflow.decks import particles as deck
 
-    radius2 = root.number("radius2", None, positive=True, unit="m")
+    radius2 = root.read("radius2")
     if radius2 is not None and radius2 > 1e-2:
         raise root.get("radius2").error(f"{radius2} m is not a powder particle radius.",
                                         fix="give the radius in metres, e.g. 16.05e-6 for 16.05 µm.")

@@ -3,7 +3,7 @@ PYTHON ?= python3
 PIP ?= $(PYTHON) -m pip
 OUT ?= results
 
-.PHONY: install install-dev engine calibrate test test-fast lint bench clean
+.PHONY: install install-dev engine engine-serial mpi-packages calibrate test test-fast lint bench clean
 
 install:
 	$(PIP) install -q -e .
@@ -11,12 +11,27 @@ install:
 install-dev:
 	$(PIP) install -q -e '.[dev]'
 
-# LIGGGHTS 3.8.0 from Debian's source package with the sintering model; cached by content hash
-engine:
+# LIGGGHTS 3.8.0 from Debian's source package with the sintering model, serial and OpenMPI binaries;
+# each cached by content hash.  OpenMPI (Debian's libopenmpi-dev, openmpi-bin) is installed where missing.
+MPI_PACKAGES = libopenmpi-dev openmpi-bin
+engine: engine-serial mpi-packages
+	sinterflow engine build --mpi
+
+# the serial binary alone (all that pair runs and calibrations use)
+engine-serial:
 	sinterflow engine build
 
+mpi-packages:
+	@if ! command -v mpicxx >/dev/null || ! command -v mpirun >/dev/null; then \
+	    if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+	        apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q $(MPI_PACKAGES); \
+	    else \
+	        echo "OpenMPI is missing: install $(MPI_PACKAGES) (e.g. sudo apt-get install $(MPI_PACKAGES))" >&2; exit 1; \
+	    fi; \
+	fi
+
 # the main job: a real calibration of virgin PA12 (Exp91D) with the shipped configuration
-calibrate: install engine
+calibrate: install engine-serial
 	sinterflow calibrate configs/pa12_virgin.yaml --output $(OUT)/pa12_virgin --resume
 
 # every test, the engine and slow ones included (what CI runs)

@@ -45,29 +45,46 @@ def engine() -> None:
               help="An already downloaded liggghts orig tarball or an unpacked LIGGGHTS tree (offline machines).")
 @click.option("--jobs", "-j", type=int, default=None, help="Parallel compile jobs (default: all cores).")
 @click.option("--force", is_flag=True, help="Rebuild even if the cached engine is up to date.")
+@click.option("--mpi", is_flag=True,
+              help="Build the OpenMPI binary (needs libopenmpi-dev and openmpi-bin) instead of the serial one.")
 @user_errors
-def engine_build(source: Path | None, jobs: int | None, force: bool) -> None:
+def engine_build(source: Path | None, jobs: int | None, force: bool, mpi: bool) -> None:
     """Obtain LIGGGHTS 3.8.0 from Debian's source package, add the sintering model, compile and cache it."""
     from sinterflow.engine.build import build_engine
 
-    manifest = build_engine(source, jobs=jobs, force=force)
+    manifest = build_engine(source, jobs=jobs, force=force, mpi=mpi)
     click.echo(manifest["path"])
 
 
 @engine.command("info")
 @click.option("--json", "as_json", is_flag=True, help="Print JSON.")
 @click.option("--engine", "engine_path", default=None, help="A LIGGGHTS binary to use instead of the cached one.")
+@click.option("--mpi-engine", "mpi_engine_path", default=None,
+              help="An MPI LIGGGHTS binary to use instead of the cached `engine build --mpi` one.")
 @user_errors
-def engine_info(as_json: bool, engine_path: str | None) -> None:
-    """Show the engine that sinterflow will run."""
+def engine_info(as_json: bool, engine_path: str | None, mpi_engine_path: str | None) -> None:
+    """Show the engines that sinterflow will run: the serial one and (key 'mpi') the MPI one, if there is one."""
     from sinterflow.engine.profile import find_engine
+    from sinterflow.errors import EngineError
 
     found = find_engine(engine_path).to_dict()
+    try:
+        found["mpi_engine"] = find_engine(mpi_engine_path, mpi=True).to_dict()
+    except EngineError as exc:
+        if mpi_engine_path:
+            raise
+        found["mpi_engine"] = None
+        found["mpi_engine_missing"] = str(exc)
     if as_json:
         click.echo(json.dumps(found, indent=2))
     else:
         for key, value in found.items():
-            click.echo(f"{key}: {value}")
+            if isinstance(value, dict):
+                click.echo(f"{key}:")
+                for sub, item in value.items():
+                    click.echo(f"  {sub}: {item}")
+            else:
+                click.echo(f"{key}: {value}")
 
 
 def _overrides(radius, fluidity, separation_distance, formulation) -> dict:

@@ -239,6 +239,68 @@ def test_source_tarball_without_a_tree(run_cli, clean_env, tmp_path):
     assert result.returncode == BuildError.exit_code, result.stderr
     assert "Traceback" not in result.stderr
     assert "does not unpack to one LIGGGHTS tree" in result.stderr and "Fix:" in result.stderr
+    assert_no_cache_entry(Path(clean_env["SINTERFLOW_HOME"]))
+
+
+def assert_no_cache_entry(home: Path) -> None:
+    """A refused source leaves no engine directory, build tree or current record behind."""
+    for sub in ("engines", "build"):
+        assert not (home / sub).exists() or list((home / sub).iterdir()) == [], f"half-built entry in {home / sub}"
+    assert not (home / "current.json").exists() and not (home / "current-mpi.json").exists()
+
+
+@pytest.mark.parametrize("kind", ["text", "truncated_xz", "empty"])
+def test_source_that_is_not_a_tarball(run_cli, clean_env, tmp_path, kind):
+    import lzma
+
+    junk = tmp_path / "liggghts_3.8.0+repack1.orig.tar.xz"
+    if kind == "text":
+        junk.write_text("<html>404 Not Found</html>\n")
+    elif kind == "empty":
+        junk.write_bytes(b"")
+    else:  # a real xz tar cut short, as an interrupted download leaves it
+        import io
+        import tarfile
+
+        buffer = io.BytesIO()
+        with tarfile.open(fileobj=buffer, mode="w") as archive:
+            for k in range(3):
+                data = bytes(range(256)) * 400 * (k + 1)
+                info = tarfile.TarInfo(f"LIGGGHTS-PUBLIC-3.8.0/src/file{k}.cpp")
+                info.size = len(data)
+                archive.addfile(info, io.BytesIO(data))
+        packed = lzma.compress(buffer.getvalue())
+        junk.write_bytes(packed[: len(packed) // 2])
+    result = run_cli("engine", "build", "--source", junk, timeout=60)
+    err = result.stderr
+    assert result.returncode == BuildError.exit_code, err
+    assert "Traceback" not in err
+    assert str(junk) in err and "Fix:" in err
+    assert ("cannot be read as a tar archive" in err) if kind == "truncated_xz" else ("neither a tar archive" in err)
+    assert_no_cache_entry(Path(clean_env["SINTERFLOW_HOME"]))
+    assert junk.exists(), "the user's file is never deleted"
+
+
+def test_source_tarball_that_its_dsc_contradicts(run_cli, clean_env, tmp_path):
+    import io
+    import tarfile
+
+    tarball = tmp_path / "liggghts_3.8.0+repack1.orig.tar.xz"
+    with tarfile.open(tarball, "w:xz") as archive:
+        info = tarfile.TarInfo("LIGGGHTS-PUBLIC-3.8.0/src/lammps.cpp")
+        archive.addfile(info, io.BytesIO(b""))
+    listed = "0" * 64
+    (tmp_path / "liggghts_3.8.0+repack1-9.dsc").write_text(
+        f"Format: 3.0 (quilt)\nSource: liggghts\nVersion: 3.8.0+repack1-9\nChecksums-Sha256:\n"
+        f" {listed} 123 {tarball.name}\n"
+    )
+    result = run_cli("engine", "build", "--source", tarball, timeout=60)
+    err = result.stderr
+    assert result.returncode == BuildError.exit_code, err
+    assert "Traceback" not in err
+    assert build.sha256_file(tarball) in err and listed in err and ".dsc" in err and "Fix:" in err
+    assert_no_cache_entry(Path(clean_env["SINTERFLOW_HOME"]))
+    assert tarball.exists()
 
 
 # ----------------------------------------------------------------------------- deb-src entries

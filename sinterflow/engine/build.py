@@ -2,6 +2,9 @@
 
 The engine is cached under $SINTERFLOW_HOME/engines/<key>/, where the key hashes the
 Debian source checksum, sinterflow's C++ files, the source patches and the build flags.
+Two variants exist: the serial binary (the default, LIGGGHTS' Makefile.serial with its MPI
+stubs) and, with `--mpi`, a binary linked against the machine's OpenMPI (Makefile.mpi without
+VTK); the MPI variant's key also covers the MPI implementation and version.
 The system's apt configuration is never touched: deb-src entries are derived from the
 configured deb entries into a private apt state under the cache.
 """
@@ -18,6 +21,7 @@ import sys
 import tarfile
 import time
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 
 from sinterflow.engine import patches
@@ -29,6 +33,14 @@ PACKAGE = "liggghts"
 BINARY_NAME = "lmp_sinterflow"
 MAKE_TARGET = "serial"
 BUILD_FLAGS = f"make -C src stubs; make -C src -j{{jobs}} {MAKE_TARGET} (Makefile.{MAKE_TARGET} defaults)"
+MPI_BINARY_NAME = "lmp_sinterflow_mpi"
+MPI_MAKE_TARGET = "mpi"
+# Makefile.mpi of LIGGGHTS 3.8.0 asks for VTK 6.2 (-DLAMMPS_VTK and its libraries): sinterflow needs
+# no VTK output, so those settings are emptied on make's command line; everything else is Makefile.mpi's.
+MPI_MAKE_VARIABLES = ("CC=mpicxx", "LINK=mpicxx", "LMP_INC=-DLAMMPS_GZIP", "VTK_INC=", "VTK_PATH=", "VTK_LIB=")
+MPI_BUILD_FLAGS = (f"make -C src -j{{jobs}} {MPI_MAKE_TARGET} {' '.join(MPI_MAKE_VARIABLES)} "
+                   f"(Makefile.{MPI_MAKE_TARGET} defaults otherwise)")
+MPI_PACKAGES = "libopenmpi-dev openmpi-bin"
 MODELS = ("sintering",)
 APT_SOURCES_DIR = Path("/etc/apt/sources.list.d")
 APT_SOURCES_LIST = Path("/etc/apt/sources.list")
@@ -83,6 +95,57 @@ def cache_key(source_sha256: str, jobs_independent_flags: str = BUILD_FLAGS) -> 
     digest.update(b"patches\0" + patches.fingerprint().encode() + b"\n")
     digest.update(b"flags\0" + jobs_independent_flags.encode() + b"\n")
     return digest.hexdigest()[:16]
+
+
+@dataclass(frozen=True)
+class Variant:
+    """One kind of engine binary: its make target, binary name, flags and 'current' record."""
+
+    name: str
+    make_target: str
+    binary_name: str
+    flags: str
+    current_file: str
+    mpi: bool
+
+
+SERIAL = Variant("serial", MAKE_TARGET, BINARY_NAME, BUILD_FLAGS, "current.json", False)
+
+
+def mpi_identity() -> str:
+    """'Open MPI 4.1.4' (implementation and version of the machine's mpicxx/mpirun); raises BuildError if absent."""
+    return _mpi_identity(shutil.which("mpicxx") or "", shutil.which("mpirun") or "")
+
+
+@lru_cache(maxsize=4)
+def _mpi_identity(mpicxx: str, mpirun: str) -> str:
+    missing = [name for name, path in (("mpicxx", mpicxx), ("mpirun", mpirun)) if not path]
+    if missing:
+        verb = "is" if len(missing) == 1 else "are"
+        raise BuildError(f"The MPI engine needs OpenMPI, but {' and '.join(missing)} {verb} not installed "
+                         "on this machine. "
+                         f"Fix: `apt-get install {MPI_PACKAGES}` (as root; `make engine` does it), then run "
+                         "`sinterflow engine build --mpi` again; the serial engine works without it.")
+    try:
+        out = subprocess.run([mpirun, "--version"], capture_output=True, text=True, timeout=30).stdout
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        raise BuildError(f"{mpirun} --version could not be run ({exc}). Fix: reinstall OpenMPI "
+                         f"(`apt-get install --reinstall {MPI_PACKAGES}`).") from exc
+    match = re.search(r"\(Open MPI\)\s*([0-9][0-9.]*)", out)
+    if not match:
+        first = out.strip().splitlines()[0] if out.strip() else "nothing"
+        raise BuildError(f"{mpirun} is not OpenMPI's (its --version says {first!r}); sinterflow's MPI engine is "
+                         f"built and launched with OpenMPI. Fix: `apt-get install {MPI_PACKAGES}` and put its "
+                         "mpirun and mpicxx first on PATH.")
+    return f"Open MPI {match.group(1)}"
+
+
+def variant(mpi: bool = False) -> Variant:
+    """The serial variant, or the MPI one (its flags name the installed MPI; BuildError if there is none)."""
+    if not mpi:
+        return SERIAL
+    return Variant("mpi", MPI_MAKE_TARGET, MPI_BINARY_NAME, f"{MPI_BUILD_FLAGS} with {mpi_identity()}",
+                   "current-mpi.json", True)
 
 
 # ----------------------------------------------------------------------------- apt
@@ -198,7 +261,55 @@ def resolve_source(source: Path | None, home: Path) -> Source:
             raise BuildError(f"--source {source} is a directory without src/lammps.cpp. Fix: point it at the "
                              "top of an unpacked LIGGGHTS 3.8.0 tree.")
         return Source(source, sha256_tree(source))
-    return Source(source, sha256_file(source))
+    if not tarfile.is_tarfile(source):
+        raise BuildError(f"--source {source} is neither a tar archive nor a directory. Fix: give the path of "
+                         "Debian's liggghts orig tarball (liggghts_3.8.0+repack1.orig.tar.xz) or of an unpacked "
+                         "LIGGGHTS tree.")
+    actual = sha256_file(source)
+    listed, dsc = _dsc_checksum(source)
+    if listed is not None and listed != actual:
+        raise BuildError(f"--source {source} has sha256 {actual}, but {dsc} beside it lists {listed}: the "
+                         "tarball is corrupt or not the one the .dsc describes. Nothing was built or changed. "
+                         "Fix: download the source package again (`apt-get source --download-only liggghts`) "
+                         "or run `sinterflow engine build` without --source.")
+    return Source(source, actual, _dsc_version(dsc) if dsc else None)
+
+
+def _dsc_checksum(tarball: Path) -> tuple[str | None, Path | None]:
+    """The sha256 that a Debian .dsc in the tarball's directory lists for it, and that .dsc (or None, None)."""
+    for dsc in sorted(tarball.parent.glob("*.dsc")):
+        text = dsc.read_text(errors="replace")
+        block = re.search(r"^Checksums-Sha256:\s*\n((?:[ \t].*\n?)+)", text, re.M)
+        for line in block.group(1).splitlines() if block else []:
+            parts = line.split()
+            if len(parts) == 3 and parts[2] == tarball.name:
+                return parts[0].lower(), dsc
+    return None, None
+
+
+def _dsc_version(dsc: Path) -> str | None:
+    """The Version: field of a .dsc."""
+    match = re.search(r"^Version:\s*(\S+)", dsc.read_text(errors="replace"), re.M)
+    return match.group(1) if match else None
+
+
+def check_source_tree(source: Source) -> None:
+    """Raise BuildError unless a tarball holds exactly one LIGGGHTS tree (top/src/lammps.cpp) and reads to its end."""
+    if source.path.is_dir():
+        return
+    try:
+        with tarfile.open(source.path) as archive:
+            names = archive.getnames()  # reads the whole archive: a truncated or corrupt one fails here
+    except (tarfile.TarError, EOFError, OSError, ValueError) as exc:
+        raise BuildError(f"--source {source.path} cannot be read as a tar archive ({type(exc).__name__}: {exc}). "
+                         "Nothing was built or changed. Fix: download Debian's liggghts orig tarball again, or "
+                         "run `sinterflow engine build` without --source.") from None
+    names = [name.removeprefix("./") for name in names]
+    tops = {name.split("/")[0] for name in names if name.endswith("/src/lammps.cpp") and name.count("/") == 2}
+    if len(tops) != 1:
+        raise BuildError(f"{source.path} does not unpack to one LIGGGHTS tree with src/lammps.cpp (found "
+                         f"{len(tops)}). Nothing was built or changed. Fix: pass Debian's liggghts 3.8.0 orig "
+                         "tarball.")
 
 
 # ----------------------------------------------------------------------------- build
@@ -253,20 +364,22 @@ def engine_dir(key: str, home: Path | None = None) -> Path:
     return (home or sinterflow_home()) / "engines" / key
 
 
-def build_engine(source: Path | None = None, *, jobs: int | None = None, force: bool = False) -> dict:
-    """Build (or find cached) the sintering LIGGGHTS binary; return its manifest."""
+def build_engine(source: Path | None = None, *, jobs: int | None = None, force: bool = False,
+                 mpi: bool = False) -> dict:
+    """Build (or find cached) the sintering LIGGGHTS binary, serial or (mpi=True) OpenMPI; return its manifest."""
+    kind = variant(mpi)  # with mpi: a missing OpenMPI is reported before anything is downloaded or written
     home = sinterflow_home()
     home.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
     resolved = resolve_source(source, home)
-    key = cache_key(resolved.sha256)
+    key = cache_key(resolved.sha256, kind.flags)
     target = engine_dir(key, home)
     manifest_path = target / "engine.json"
     if manifest_path.is_file() and not force:
         manifest = json.loads(manifest_path.read_text())
         if Path(manifest["path"]).is_file():
-            _write_current(home, manifest)
-            log(f"engine {key} is up to date ({manifest['path']}); nothing to do")
+            _write_current(home, manifest, kind)
+            log(f"{kind.name} engine {key} is up to date ({manifest['path']}); nothing to do")
             manifest["cached"] = True
             return manifest
     jobs = jobs or os.cpu_count() or 1
@@ -274,15 +387,19 @@ def build_engine(source: Path | None = None, *, jobs: int | None = None, force: 
         if shutil.which(tool) is None:
             raise BuildError(f"'{tool}' is not installed. Fix: `apt-get install g++ make`, then run "
                              "`sinterflow engine build` again.")
+    # the patched, compiled tree is kept per (source, patches) and shared by both variants
+    tree_key = hashlib.sha256((resolved.sha256 + patches.fingerprint()).encode()).hexdigest()[:16]
+    work = home / "build" / tree_key
+    marker = work / ".sinterflow-tree"
+    reuse_tree = marker.is_file() and not force
+    if not reuse_tree:
+        check_source_tree(resolved)  # a junk tarball is refused before any cache entry exists
     target.mkdir(parents=True, exist_ok=True)
     build_log = target / "build.log"
     build_log.write_text(f"sinterflow engine build {key}\nsource {resolved.path} sha256 {resolved.sha256}\n")
     # The patched, compiled tree is kept per (source, patches): a change of sinterflow's own C++
     # then recompiles only what depends on it (about 20 s instead of minutes).
-    tree_key = hashlib.sha256((resolved.sha256 + patches.fingerprint()).encode()).hexdigest()[:16]
-    work = home / "build" / tree_key
-    marker = work / ".sinterflow-tree"
-    if marker.is_file() and not force:
+    if reuse_tree:
         tree = Path(marker.read_text().strip())
         log(f"reusing the compiled LIGGGHTS tree {tree}")
         src = tree / "src"
@@ -293,16 +410,21 @@ def build_engine(source: Path | None = None, *, jobs: int | None = None, force: 
         patches.apply_patches(src)
     for path in model_files():
         shutil.copy2(path, src / path.name)
-    _invalidate_model_objects(src)
-    log(f"compiling LIGGGHTS with the sintering model ({jobs} jobs; log: {build_log})")
-    if not (src / "STUBS" / "libmpi_stubs.a").is_file():
-        _run(["make", "stubs"], cwd=src, what="make stubs", log_file=build_log)
-    _run(["make", f"-j{jobs}", MAKE_TARGET], cwd=src, what=f"make {MAKE_TARGET}", log_file=build_log)
+    patches.write_whitelist(src)
+    _invalidate_model_objects(src, kind.make_target)
+    log(f"compiling LIGGGHTS ({kind.name}) with the sintering model ({jobs} jobs; log: {build_log})")
+    if kind.mpi:
+        _run(["make", f"-j{jobs}", kind.make_target, *MPI_MAKE_VARIABLES], cwd=src, what=f"make {kind.make_target}",
+             log_file=build_log)
+    else:
+        if not (src / "STUBS" / "libmpi_stubs.a").is_file():
+            _run(["make", "stubs"], cwd=src, what="make stubs", log_file=build_log)
+        _run(["make", f"-j{jobs}", kind.make_target], cwd=src, what=f"make {kind.make_target}", log_file=build_log)
     marker.write_text(str(tree) + "\n")
-    built = src / f"lmp_{MAKE_TARGET}"
+    built = src / f"lmp_{kind.make_target}"
     if not built.is_file():
         raise BuildError(f"make finished but {built} is missing. Fix: read {build_log}.")
-    binary = target / BINARY_NAME
+    binary = target / kind.binary_name
     shutil.move(built, binary)  # the compiled tree stays for fast rebuilds; its binary moves to the cache
     manifest = {
         "path": str(binary),
@@ -312,25 +434,28 @@ def build_engine(source: Path | None = None, *, jobs: int | None = None, force: 
         "models": list(MODELS),
         "source": str(resolved.path),
         "source_sha256": resolved.sha256,
-        "build_flags": BUILD_FLAGS.format(jobs=jobs),
+        "build_flags": kind.flags.format(jobs=jobs),
+        "variant": kind.name,
+        "mpi": kind.mpi,
+        "mpi_implementation": mpi_identity() if kind.mpi else None,
         "build_log": str(build_log),
         "build_seconds": round(time.perf_counter() - started, 1),
         "licence": "LIGGGHTS and sinterflow's contact model: GPL-2.0-or-later",
     }
     write_json(manifest_path, manifest)
-    _write_current(home, manifest)
-    log(f"built engine {key} in {manifest['build_seconds']} s: {binary}")
+    _write_current(home, manifest, kind)
+    log(f"built {kind.name} engine {key} in {manifest['build_seconds']} s: {binary}")
     manifest["cached"] = False
     return manifest
 
 
-def _invalidate_model_objects(src: Path) -> None:
+def _invalidate_model_objects(src: Path, make_target: str = MAKE_TARGET) -> None:
     """Delete the objects that include sinterflow's model headers, so that make recompiles them.
 
     The make route's dependency files (.d) know existing headers but not a newly added model, so
     objects are also removed when their .d names a model-style header or when no .d exists yet.
     """
-    obj_dir = src / f"Obj_{MAKE_TARGET}"
+    obj_dir = src / f"Obj_{make_target}"
     if not obj_dir.is_dir():
         return
     names = [p.name for p in model_files()] + ["style_normal_model.h", "contact_models.h"]
@@ -342,7 +467,7 @@ def _invalidate_model_objects(src: Path) -> None:
         (obj_dir / f"{stem}.o").unlink(missing_ok=True)
 
 
-def _write_current(home: Path, manifest: dict) -> None:
-    """Remember the engine that the last build produced or confirmed."""
+def _write_current(home: Path, manifest: dict, kind: Variant = SERIAL) -> None:
+    """Remember the engine of this variant that the last build produced or confirmed."""
     record = {"hash": manifest["hash"], "source_sha256": manifest["source_sha256"], "path": manifest["path"]}
-    write_json(home / "current.json", record)
+    write_json(home / kind.current_file, record)

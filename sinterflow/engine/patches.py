@@ -42,8 +42,11 @@ PATCHES: tuple[TextPatch, ...] = (
 REMOVED_FILES: tuple[str, ...] = ("dump_mesh_vtk.cpp", "dump_mesh_vtk.h")
 
 # Only the contact-model combinations sinterflow uses are compiled (lammps.cpp instantiates
-# every whitelisted combination; the full list dominates the build time).
-WHITELIST = "GRAN_MODEL(SINTERING, TANGENTIAL_OFF, COHESION_OFF, ROLLING_OFF, SURFACE_DEFAULT)\n"
+# every whitelisted combination; the full list dominates the build time).  The stock Hertz model
+# is the baseline of `make bench`: whitelisted so that it runs LIGGGHTS' optimised code, as the
+# sintering model does (a non-whitelisted model runs up to 20 % slower, says LIGGGHTS).
+WHITELIST = ("GRAN_MODEL(SINTERING, TANGENTIAL_OFF, COHESION_OFF, ROLLING_OFF, SURFACE_DEFAULT)\n"
+             "GRAN_MODEL(HERTZ, TANGENTIAL_NO_HISTORY, COHESION_OFF, ROLLING_OFF, SURFACE_DEFAULT)\n")
 
 
 def fingerprint() -> str:
@@ -72,4 +75,11 @@ def apply_patches(src_dir: Path) -> None:
         target.write_text(text.replace(patch.old, patch.new), encoding="latin-1")
     for name in REMOVED_FILES:
         (src_dir / name).unlink(missing_ok=True)
-    (src_dir / "style_contact_model.whitelist").write_text(WHITELIST)
+    write_whitelist(src_dir)
+
+
+def write_whitelist(src_dir: Path) -> None:
+    """The contact-model whitelist that LIGGGHTS' `Make.sh models` reads at every make."""
+    target = src_dir / "style_contact_model.whitelist"
+    if not target.is_file() or target.read_text() != WHITELIST:
+        target.write_text(WHITELIST)

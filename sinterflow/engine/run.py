@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import subprocess
 import time
@@ -35,15 +36,44 @@ def log_tail(run_dir: Path, lines: int = 12) -> str:
     return "(the engine wrote nothing)"
 
 
-def run_deck(engine: Engine, run_dir: Path, deck_name: str, *, timeout_s: float) -> RunResult:
-    """Run `engine -in deck_name` in run_dir; raise EngineError on crash or timeout."""
+# OpenMPI's mpirun on a shared machine: no core binding (other jobs share the cores), more ranks than
+# cores allowed, and (only when sinterflow runs as root, as in containers and CI) root allowed.
+MPIRUN_FLAGS = ("--bind-to", "none", "--oversubscribe")
+MPIRUN_ROOT_ENV = {"OMPI_ALLOW_RUN_AS_ROOT": "1", "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM": "1"}
+
+
+def launch_command(engine: Engine, deck_name: str, ranks: int = 1) -> tuple[list[str], dict[str, str] | None]:
+    """The engine's command line and environment (None: inherited): `mpirun -np N ...` for an MPI engine."""
+    args = [engine.path, "-in", deck_name, "-log", LOG_NAME, "-echo", "none"]
+    if not isinstance(ranks, int) or isinstance(ranks, bool) or ranks < 1:
+        raise EngineError(f"The number of MPI ranks must be a whole number >= 1, not {ranks!r}.",
+                          fix="give ranks=1 (serial) or more (needs the MPI engine).")
+    if not engine.mpi:
+        if ranks > 1:
+            raise EngineError(f"{ranks} MPI ranks were asked for, but the engine {engine.path} is a serial "
+                              "binary (it runs on one process only).",
+                              fix="build the MPI engine with `sinterflow engine build --mpi` and use it "
+                                  "(find_engine(mpi=True), or SINTERFLOW_LIGGGHTS_MPI / --engine), or run on 1 rank.")
+        return args, None
+    mpirun = shutil.which("mpirun")
+    if mpirun is None:
+        raise EngineError(f"The engine {engine.path} is an MPI binary, but mpirun is not installed.",
+                          fix="`apt-get install openmpi-bin libopenmpi-dev` (as root), or use the serial engine.")
+    env = dict(os.environ)
+    if os.geteuid() == 0:
+        env.update(MPIRUN_ROOT_ENV)
+    return [mpirun, "-np", str(ranks), *MPIRUN_FLAGS, *args], env
+
+
+def run_deck(engine: Engine, run_dir: Path, deck_name: str, *, timeout_s: float, ranks: int = 1) -> RunResult:
+    """Run `engine -in deck_name` in run_dir (on `ranks` MPI ranks); raise EngineError on crash or timeout."""
     run_dir = Path(run_dir)
+    command, env = launch_command(engine, deck_name, ranks)
     screen = run_dir / SCREEN_NAME
     started = time.perf_counter()
     with open(screen, "w") as out:
         try:
-            proc = subprocess.Popen([engine.path, "-in", deck_name, "-log", LOG_NAME, "-echo", "none"],
-                                    cwd=run_dir, stdout=out, stderr=subprocess.STDOUT,
+            proc = subprocess.Popen(command, cwd=run_dir, stdout=out, stderr=subprocess.STDOUT, env=env,
                                     stdin=subprocess.DEVNULL, start_new_session=True)
         except OSError as exc:
             raise EngineError(f"The engine {engine.path} could not be started ({exc}).", run_dir=run_dir,

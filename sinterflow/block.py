@@ -1,0 +1,196 @@
+"""A free-standing simple-cubic block of equal spheres in one LIGGGHTS run (templates/block.in.j2).
+
+The deck template and its parsers for the MPI = serial check and the many-particle benchmark:
+every contact is read back by its atom-id pair, whatever processor wrote it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import jinja2
+import numpy as np
+
+from sinterflow.engine.profile import Engine
+from sinterflow.engine.run import RunResult, run_deck
+from sinterflow.errors import EngineError
+from sinterflow.paths import TEMPLATES_DIR
+from sinterflow.physics.parameters import PairParameters
+
+TEMPLATE = "block.in.j2"
+DECK_NAME = "in.block"
+DUMP_NAME = "contacts.dump"
+ATOMS_NAME = "atoms.dump"
+MODELS = ("sintering", "hertz")
+SINTERING_COLUMNS = ("plastic_overlap", "regime", "normal_force", "overlap")
+
+_ENV = jinja2.Environment(loader=jinja2.FileSystemLoader(str(TEMPLATES_DIR)), undefined=jinja2.StrictUndefined,
+                          keep_trailing_newline=True, trim_blocks=True, lstrip_blocks=True)
+
+
+@dataclass(frozen=True)
+class Block:
+    """An n x n x n simple-cubic block of the pair's spheres, neighbours at the pair's initial distance (SI)."""
+
+    n: int
+    params: PairParameters
+
+    @property
+    def spacing(self) -> float:
+        """Centre distance of nearest neighbours [m]: 2R(1 - 1e-5), the pair's initial overlap (spec 4)."""
+        from sinterflow.simulate import INITIAL_OVERLAP
+
+        return 2.0 * (1.0 - INITIAL_OVERLAP) * self.params.radius
+
+    @property
+    def num_particles(self) -> int:
+        """n^3."""
+        return self.n**3
+
+    def box(self) -> tuple[float, float]:
+        """Lower and upper box bound [m] in each direction: the block plus 2R of margin, centred on the block."""
+        lo = -0.5 * self.spacing - 2.0 * self.params.radius
+        hi = (self.n - 0.5) * self.spacing + 2.0 * self.params.radius
+        return lo, hi
+
+    def nearest_neighbour_pairs(self) -> set[tuple[int, int]]:
+        """(id1, id2), id1 < id2, of the 3 n^2 (n - 1) face-sharing neighbours (ids as created by the deck)."""
+        n = self.n
+        pairs = set()
+        for k in range(n):
+            for j in range(n):
+                for i in range(n):
+                    here = 1 + i + n * j + n * n * k
+                    if i + 1 < n:
+                        pairs.add((here, here + 1))
+                    if j + 1 < n:
+                        pairs.add((here, here + n))
+                    if k + 1 < n:
+                        pairs.add((here, here + n * n))
+        return pairs
+
+
+def render(block: Block, *, model: str = "sintering", dt: float, steps_per_output: int, outputs: int,
+           processors: str = "* * *", hertz_youngs_modulus: float | None = None,
+           liggghts_version: str = "3.8.0") -> str:
+    """The block's LIGGGHTS deck for the sintering model, or LIGGGHTS' stock hertz model (benchmark baseline)."""
+    from sinterflow.simulate import PROPERTIES
+
+    p = block.params
+    if model == "sintering":
+        properties = [{"name": name, "kind": name, "setting": "peratomtypepair 1 %.17g" % get(p)}
+                      for name, get in PROPERTIES]
+    elif model == "hertz":
+        if hertz_youngs_modulus is None:
+            raise ValueError("the hertz block needs hertz_youngs_modulus [Pa]")
+        properties = [
+            {"name": "m1", "kind": "youngsModulus", "setting": "peratomtype %.17g" % hertz_youngs_modulus},
+            {"name": "m2", "kind": "poissonsRatio", "setting": "peratomtype 0.3"},
+            {"name": "m3", "kind": "coefficientRestitution", "setting": "peratomtypepair 1 %.17g" % p.restitution},
+            {"name": "m4", "kind": "coefficientFriction", "setting": "peratomtypepair 1 0.5"},
+        ]
+    else:
+        raise ValueError(f"model must be one of {MODELS}, not {model!r}")
+    lo, hi = block.box()
+    context = {
+        "n": block.n, "model": model, "spacing": block.spacing, "radius": p.radius, "density": p.density,
+        "box": {"lo": "%.17g" % lo, "hi": "%.17g" % hi}, "processors": processors,
+        "skin": 0.1 * p.radius, "properties": properties, "dt": dt, "steps_per_output": steps_per_output,
+        "steps": steps_per_output * outputs, "dump_file": DUMP_NAME, "atoms_file": ATOMS_NAME,
+        "liggghts_version": liggghts_version,
+    }
+    return _ENV.get_template(TEMPLATE).render(**context)
+
+
+def hertz_modulus_for_slow_release(block: Block, release_time: float) -> float:
+    """Young's modulus [Pa] at which a Hertz contact released from the block's initial overlap takes ~release_time [s].
+
+    Without adhesion the stock hertz block falls apart; with this (small) modulus its contacts stay closed
+    for the benchmark's duration, so both models are timed on the same contacts.
+    """
+    p = block.params
+    overlap = 2.0 * p.radius - block.spacing
+    reduced_mass = 0.5 * p.mass
+    # quarter period of the linearised Hertz spring k = 2 E* sqrt(R* delta), E* = E / (2 (1 - nu^2))
+    stiffness = reduced_mass * (0.5 * math.pi / release_time) ** 2
+    effective = stiffness / (2.0 * math.sqrt(0.5 * p.radius * overlap))
+    return 2.0 * (1.0 - 0.3**2) * effective
+
+
+def run_block(engine: Engine, run_dir: Path, deck: str, *, ranks: int = 1, timeout_s: float = 600.0) -> RunResult:
+    """Write the deck into run_dir and run it on `ranks` MPI ranks."""
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / DECK_NAME).write_text(deck)
+    return run_deck(engine, run_dir, DECK_NAME, timeout_s=timeout_s, ranks=ranks)
+
+
+def read_contacts(path: Path, columns: tuple[str, ...] = SINTERING_COLUMNS) -> tuple[np.ndarray, dict]:
+    """(steps, {(id1, id2): {column: array over outputs (nan where not in contact)}}) from the local dump."""
+    path = Path(path)
+    if not path.is_file():
+        raise EngineError(f"The engine finished without writing its dump {path.name}.", run_dir=path.parent,
+                          fix="read the engine log in that directory.")
+    steps: list[int] = []
+    per_step: list[dict[tuple[int, int], list[float]]] = []
+    try:
+        for step, rows in _local_blocks(path):
+            seen: dict[tuple[int, int], list[float]] = {}
+            for row in rows:
+                id1, id2 = int(float(row[0])), int(float(row[1]))
+                key = (min(id1, id2), max(id1, id2))
+                values = [float(v) for v in row[2:2 + len(columns)]]
+                if key in seen and seen[key] != values:
+                    raise EngineError(f"The dump {path.name} holds contact {key} twice with different values at "
+                                      f"step {step}.", run_dir=path.parent, fix="report this engine bug.")
+                seen[key] = values
+            steps.append(step)
+            per_step.append(seen)
+    except (StopIteration, ValueError, IndexError) as exc:
+        raise EngineError(f"The dump {path.name} is truncated or malformed after output {len(steps)} "
+                          f"({type(exc).__name__}: {exc or 'end of file'}).", run_dir=path.parent,
+                          fix="read the engine log in that directory; the run may have been cut short.") from None
+    keys = sorted(set().union(*per_step)) if per_step else []
+    contacts = {}
+    for key in keys:
+        table = np.full((len(columns), len(steps)), np.nan)
+        for k, seen in enumerate(per_step):
+            if key in seen:
+                table[:, k] = seen[key]
+        contacts[key] = dict(zip(columns, table))
+    return np.asarray(steps), contacts
+
+
+def _local_blocks(path: Path):
+    """Yield (step, rows) of a LIGGGHTS local dump."""
+    with open(path) as handle:
+        lines = iter(handle)
+        for line in lines:
+            if not line.startswith("ITEM: TIMESTEP"):
+                continue
+            step = int(next(lines))
+            next(lines)  # ITEM: NUMBER OF ENTRIES
+            count = int(next(lines))
+            while not next(lines).startswith("ITEM: ENTRIES"):
+                pass
+            yield step, [next(lines).split() for _ in range(count)]
+
+
+def read_atoms(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """(steps, positions[outputs, atoms, 3] in m, sorted by id) from the atom dump."""
+    steps, frames = [], []
+    with open(path) as handle:
+        lines = iter(handle)
+        for line in lines:
+            if not line.startswith("ITEM: TIMESTEP"):
+                continue
+            steps.append(int(next(lines)))
+            next(lines)
+            count = int(next(lines))
+            while not next(lines).startswith("ITEM: ATOMS"):
+                pass
+            rows = np.array([next(lines).split() for _ in range(count)], dtype=float)
+            frames.append(rows[np.argsort(rows[:, 0]), 1:4])
+    return np.asarray(steps), np.asarray(frames)

@@ -8,6 +8,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from shutil import rmtree
 
 import numpy as np
 
@@ -85,14 +86,114 @@ def bench_calibration(work: Path) -> dict:
             "stopped_by": result["stopped_by"]["criterion"]}
 
 
+# Many-particle throughput: simple-cubic blocks of PA12 spheres (consistent formulation, Δt = tc/50 of the pair)
+# with the sintering model and with LIGGGHTS' stock Hertz model on the same particles, Δt and neighbour
+# settings, on the MPI engine with 1 and 2 ranks.  Steps per run keep each run near 1-3 s of engine loop.
+BLOCK_SIZES = ((10, 3000), (20, 400))   # (particles per edge, steps)
+BLOCK_REPEATS = 3
+
+
+def _loop_times(log_text: str) -> tuple[float, float]:
+    """(loop time, pair time) [s] from LIGGGHTS' closing timing breakdown."""
+    import re
+
+    loop = re.search(r"^Loop time of ([0-9.eE+-]+) on", log_text, re.M)
+    pair = re.search(r"^Pair\s+time \(%\) = ([0-9.eE+-]+)", log_text, re.M)
+    if not loop or not pair:
+        raise SystemExit("the engine log has no timing breakdown (Loop time / Pair time)")
+    return float(loop.group(1)), float(pair.group(1))
+
+
+def block_throughput(engine, work: Path, n: int, steps: int, *, model: str, ranks: int) -> dict:
+    """One timed block run: particle-steps per second of the engine loop, pair time per contact-step."""
+    from sinterflow import block as blocks
+    from sinterflow.config import load_config
+    from sinterflow.physics.parameters import time_grid
+
+    params = load_config(CONFIGS_DIR / "pa12_virgin.yaml").pair(formulation="consistent")
+    block = blocks.Block(n, params)
+    dt = time_grid(params, 1.0, 0.05)[0]
+    # hertz: soft enough that the non-adhesive block stays closed for 20 times the run's duration
+    modulus = blocks.hertz_modulus_for_slow_release(block, 20 * steps * dt) if model == "hertz" else None
+    outputs = 10
+    deck = blocks.render(block, model=model, dt=dt, steps_per_output=steps // outputs, outputs=outputs,
+                         processors=f"{ranks} 1 1", hertz_youngs_modulus=modulus,
+                         liggghts_version=engine.liggghts_version)
+    run_dir = work / f"block{n}-{model}-np{ranks}-{time.perf_counter_ns()}"
+    blocks.run_block(engine, run_dir, block, deck, ranks=ranks)
+    loop, pair = _loop_times((run_dir / "log.liggghts").read_text())
+    columns = blocks.SINTERING_COLUMNS if model == "sintering" else ("overlap",)
+    dump_steps, contacts = blocks.read_contacts(run_dir / blocks.DUMP_NAME, columns)
+    counts = np.sum([np.isfinite(c["overlap"]) for c in contacts.values()], axis=0)
+    if counts[0] != 3 * n * n * (n - 1):
+        raise SystemExit(f"{model} block {n}^3 starts with {counts[0]} contacts, not {3 * n * n * (n - 1)}")
+    # contact-steps by the trapezoid rule over the outputs (a sintering block loses some contacts early on)
+    contact_steps = float(np.sum(0.5 * (counts[1:] + counts[:-1]) * np.diff(dump_steps)))
+    rmtree(run_dir, ignore_errors=True)
+    return {"loop_s": loop, "pair_s": pair, "particle_steps_per_s": n**3 * dump_steps[-1] / loop,
+            "contacts_start": int(counts[0]), "contacts_end": int(counts[-1]),
+            "pair_s_per_contact_step": pair / contact_steps}
+
+
+def bench_blocks(work: Path, repeats: int = BLOCK_REPEATS) -> dict[str, dict]:
+    """Sintering vs stock hertz, 1 000 and 8 000 particles, 1 and 2 MPI ranks; median and spread of repeats."""
+    from sinterflow.engine.profile import find_engine
+
+    engine = find_engine(mpi=True)
+    rows: dict[str, dict] = {}
+    samples: dict[tuple, list[dict]] = {}
+    for _ in range(repeats):  # interleaved, so that a change of the machine's load hits every case alike
+        for n, steps in BLOCK_SIZES:
+            for model in ("sintering", "hertz"):
+                for ranks in (1, 2):
+                    samples.setdefault((n, model, ranks), []).append(
+                        block_throughput(engine, work, n, steps, model=model, ranks=ranks))
+
+    def median(key, field):
+        return float(np.median([s[field] for s in samples[key]]))
+
+    def spread(key, field):
+        values = [s[field] for s in samples[key]]
+        return f"{min(values):.3g}-{max(values):.3g}"
+
+    for n, _ in BLOCK_SIZES:
+        for ranks in (1, 2):
+            sinter, hertz = (n, "sintering", ranks), (n, "hertz", ranks)
+            cost = [s["pair_s_per_contact_step"] / h["pair_s_per_contact_step"]
+                    for s, h in zip(samples[sinter], samples[hertz])]
+            loop = [h["loop_s"] / s["loop_s"] for s, h in zip(samples[sinter], samples[hertz])]
+            rows[f"block {n**3} particles, {ranks} rank(s)"] = {
+                "target": "pair cost/contact <= 1.5x hertz",
+                "sintering_psteps_per_s": median(sinter, "particle_steps_per_s"),
+                "spread": spread(sinter, "particle_steps_per_s"),
+                "hertz_psteps_per_s": median(hertz, "particle_steps_per_s"),
+                "hertz_spread": spread(hertz, "particle_steps_per_s"),
+                "pair_cost_vs_hertz": float(np.median(cost)), "cost_spread": f"{min(cost):.3g}-{max(cost):.3g}",
+                "throughput_hertz_over_sintering": float(np.median(loop)),
+                "contacts_start_end": f"{samples[sinter][0]['contacts_start']}/{samples[sinter][0]['contacts_end']}",
+            }
+    for model in ("sintering", "hertz"):
+        n = BLOCK_SIZES[-1][0]
+        one, two = samples[(n, model, 1)], samples[(n, model, 2)]
+        efficiency = [a["loop_s"] / (2.0 * b["loop_s"]) for a, b in zip(one, two)]
+        rows[f"2-rank efficiency, {n**3} {model}"] = {
+            "target": ">= 0.80" if model == "sintering" else "(reference)",
+            "efficiency": float(np.median(efficiency)),
+            "spread": f"{min(efficiency):.3g}-{max(efficiency):.3g}", "repeats": len(efficiency)}
+    return rows
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     with tempfile.TemporaryDirectory(prefix="sinterflow-bench-") as tmp:
         work = Path(tmp)
-        results = {"engine build": bench_build(work, cold="--no-cold" not in argv),
-                   "simulate 20 s PA12 pair": bench_simulate(work),
-                   "batch of 50 parameter sets": bench_batch(work)}
-        if "--no-calibration" not in argv:
+        only_blocks = "--blocks-only" in argv
+        results = {} if only_blocks else {"engine build": bench_build(work, cold="--no-cold" not in argv),
+                                          "simulate 20 s PA12 pair": bench_simulate(work),
+                                          "batch of 50 parameter sets": bench_batch(work)}
+        if "--no-blocks" not in argv:
+            results.update(bench_blocks(work))
+        if "--no-calibration" not in argv and not only_blocks:
             results["calibrate PA12 virgin (Exp91D)"] = bench_calibration(work)
     print(f"{'benchmark':34s} {'target':28s} measured")
     print("-" * 100)

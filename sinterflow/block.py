@@ -7,6 +7,7 @@ every contact is read back by its atom-id pair, whatever processor wrote it.
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -21,6 +22,7 @@ from sinterflow.physics.parameters import PairParameters
 
 TEMPLATE = "block.in.j2"
 DECK_NAME = "in.block"
+DATA_NAME = "block.data"
 DUMP_NAME = "contacts.dump"
 ATOMS_NAME = "atoms.dump"
 MODELS = ("sintering", "hertz")
@@ -72,6 +74,21 @@ class Block:
         return pairs
 
 
+def data_file(block: Block) -> str:
+    """LIGGGHTS data file (atom_style sphere: id type diameter density x y z) of the block, ids x fastest."""
+    n, p = block.n, block.params
+    lo, hi = block.box()
+    lines = [f"sinterflow block {n}x{n}x{n}, SI units", "", f"{n**3} atoms", "1 atom types", ""]
+    lines += [f"{lo!r} {hi!r} {axis}lo {axis}hi" for axis in "xyz"]
+    lines += ["", "Atoms", ""]
+    for k in range(n):
+        for j in range(n):
+            for i in range(n):
+                x, y, z = (i * block.spacing, j * block.spacing, k * block.spacing)
+                lines.append(f"{1 + i + n * j + n * n * k} 1 {2 * p.radius!r} {p.density!r} {x!r} {y!r} {z!r}")
+    return "\n".join(lines) + "\n"
+
+
 def render(block: Block, *, model: str = "sintering", dt: float, steps_per_output: int, outputs: int,
            processors: str = "* * *", hertz_youngs_modulus: float | None = None,
            liggghts_version: str = "3.8.0") -> str:
@@ -99,6 +116,7 @@ def render(block: Block, *, model: str = "sintering", dt: float, steps_per_outpu
         "box": {"lo": "%.17g" % lo, "hi": "%.17g" % hi}, "processors": processors,
         "skin": 0.1 * p.radius, "properties": properties, "dt": dt, "steps_per_output": steps_per_output,
         "steps": steps_per_output * outputs, "dump_file": DUMP_NAME, "atoms_file": ATOMS_NAME,
+        "data_file": DATA_NAME,
         "liggghts_version": liggghts_version,
     }
     return _ENV.get_template(TEMPLATE).render(**context)
@@ -119,10 +137,18 @@ def hertz_modulus_for_slow_release(block: Block, release_time: float) -> float:
     return 2.0 * (1.0 - 0.3**2) * effective
 
 
-def run_block(engine: Engine, run_dir: Path, deck: str, *, ranks: int = 1, timeout_s: float = 600.0) -> RunResult:
-    """Write the deck into run_dir and run it on `ranks` MPI ranks."""
+def run_block(engine: Engine, run_dir: Path, block: Block, deck: str, *, ranks: int = 1,
+              timeout_s: float = 600.0) -> RunResult:
+    """Write the deck and the block's data file into run_dir and run it on `ranks` MPI ranks."""
+    grid = re.search(r"^processors\s+(\S+)\s+(\S+)\s+(\S+)", deck, re.M)
+    fixed = [int(v) for v in grid.groups() if v != "*"] if grid else []
+    if grid and len(fixed) == 3 and math.prod(fixed) != ranks:
+        raise EngineError(f"The block deck's processor grid `processors {' '.join(grid.groups())}` needs "
+                          f"{math.prod(fixed)} MPI ranks, not {ranks}; nothing was run.",
+                          fix="render the deck with processors=f'{ranks} 1 1' (or '* * *'), or launch that many.")
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / DATA_NAME).write_text(data_file(block))
     (run_dir / DECK_NAME).write_text(deck)
     return run_deck(engine, run_dir, DECK_NAME, timeout_s=timeout_s, ranks=ranks)
 

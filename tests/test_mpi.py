@@ -43,7 +43,7 @@ def block_run(engine: Engine, run_dir: Path, params, *, n: int = 4, ranks: int =
     block = blocks.Block(n, params)
     dt, per_output, outputs = time_grid(params, t_end, OUTPUT_INTERVAL)
     deck = blocks.render(block, dt=dt, steps_per_output=per_output, outputs=outputs, processors=processors)
-    blocks.run_block(engine, run_dir, deck, ranks=ranks, timeout_s=timeout_s)
+    blocks.run_block(engine, run_dir, block, deck, ranks=ranks, timeout_s=timeout_s)
     steps, contacts = blocks.read_contacts(run_dir / blocks.DUMP_NAME)
     _, positions = blocks.read_atoms(run_dir / blocks.ATOMS_NAME)
     return block, steps, contacts, positions, (run_dir / "log.liggghts").read_text()
@@ -167,7 +167,7 @@ def test_timeout_kills_every_rank(mpi_engine, pa12, tmp_path):
     run_dir = tmp_path / "hang"
     started = time.monotonic()
     with pytest.raises(EngineError, match="did not finish within 3 s"):
-        blocks.run_block(mpi_engine, run_dir, deck, ranks=2, timeout_s=3)
+        blocks.run_block(mpi_engine, run_dir, block, deck, ranks=2, timeout_s=3)
     assert time.monotonic() - started < 30
     time.sleep(0.5)
     left = []
@@ -181,15 +181,25 @@ def test_timeout_kills_every_rank(mpi_engine, pa12, tmp_path):
 
 
 @pytest.mark.engine
-def test_more_ranks_than_the_block_allows(mpi_engine, pa12, tmp_path):
+def test_rank_count_that_the_processor_grid_refuses(mpi_engine, pa12, tmp_path):
     block = blocks.Block(2, pa12)
     dt, per_output, outputs = time_grid(pa12, 0.1, OUTPUT_INTERVAL)
     deck = blocks.render(block, dt=dt, steps_per_output=per_output, outputs=outputs, processors="2 1 1")
+    # checked before launch by the block runner: nothing written
+    with pytest.raises(EngineError, match=r"processors 2 1 1.*needs 2 MPI ranks, not 3.*Fix:"):
+        blocks.run_block(mpi_engine, tmp_path / "three", block, deck, ranks=3)
+    assert not (tmp_path / "three").exists()
+    # and LIGGGHTS' own refusal, for any deck, made into one paragraph
+    run_dir = tmp_path / "engine-says-no"
+    run_dir.mkdir()
+    (run_dir / blocks.DATA_NAME).write_text(blocks.data_file(block))
+    (run_dir / blocks.DECK_NAME).write_text(deck)
     with pytest.raises(EngineError) as caught:
-        blocks.run_block(mpi_engine, tmp_path / "three", deck, ranks=3)
+        run_deck(mpi_engine, run_dir, blocks.DECK_NAME, timeout_s=60, ranks=3)
     text = str(caught.value)
-    assert "Traceback" not in text and "Fix:" in text
-    assert "processors" in text.lower()
+    assert "`processors 2 1 1`" in text and "3 rank(s)" in text and "Specified processors" in text
+    assert "Fix:" in text and "\n" not in text, "one paragraph"
+    assert not (run_dir / blocks.DUMP_NAME).exists() or "ITEM" not in (run_dir / blocks.DUMP_NAME).read_text()
 
 
 # ----------------------------------------------------------------------------- the build variant

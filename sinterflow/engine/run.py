@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -89,6 +90,8 @@ def run_deck(engine: Engine, run_dir: Path, deck_name: str, *, timeout_s: float,
             _kill(proc)
             raise
     wall = time.perf_counter() - started
+    if returncode != 0 and engine.mpi:
+        _raise_rank_error(run_dir, deck_name, ranks)
     if returncode != 0:
         how = f"was killed by signal {-returncode}" if returncode < 0 else f"exited with code {returncode}"
         raise EngineError(f"The engine run {how}. Its last lines:\n{log_tail(run_dir)}\n", run_dir=run_dir,
@@ -101,10 +104,49 @@ def run_deck(engine: Engine, run_dir: Path, deck_name: str, *, timeout_s: float,
     return RunResult(run_dir, wall, run_dir / LOG_NAME)
 
 
+def _raise_rank_error(run_dir: Path, deck_name: str, ranks: int) -> None:
+    """LIGGGHTS' 'processors != physical processors' (any rank's) as one paragraph; nothing if it is not that."""
+    screen = run_dir / SCREEN_NAME
+    text = screen.read_text(errors="replace") if screen.is_file() else ""
+    if "Specified processors != physical processors" not in text:
+        return
+    grid = re.search(r"^\s*processors\s+(.+?)\s*$", (run_dir / deck_name).read_text(errors="replace"), re.M)
+    asked = grid.group(1) if grid else "(not found)"
+    raise EngineError(f"The deck {deck_name} fixes the MPI processor grid to `processors {asked}`, which does not "
+                      f"match the {ranks} rank(s) the engine was launched on (LIGGGHTS: 'Specified processors != "
+                      "physical processors'); nothing was computed.", run_dir=run_dir,
+                      fix="launch as many ranks as the grid's product, or use `processors * 1 1` (or `* * *`) to "
+                          "let LIGGGHTS split the domain for any number of ranks.")
+
+
 def _kill(proc: subprocess.Popen) -> None:
-    """Kill the engine and its process group."""
+    """Kill the engine, its process group and every process it started (mpirun gives its ranks groups of their own)."""
+    ranks = _descendants(proc.pid)
     try:
         os.killpg(proc.pid, signal.SIGKILL)
     except (ProcessLookupError, PermissionError):
         proc.kill()
+    for pid in ranks:
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except (ProcessLookupError, PermissionError):
+            pass
     proc.wait()
+
+
+def _descendants(pid: int) -> list[int]:
+    """Process ids of every descendant of pid (from /proc; empty where there is no /proc)."""
+    children: dict[int, list[int]] = {}
+    for entry in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            stat = entry.read_text()
+        except OSError:
+            continue
+        fields = stat[stat.rfind(")") + 2:].split()  # after "pid (comm) ": state ppid ...
+        children.setdefault(int(fields[1]), []).append(int(entry.parent.name))
+    found, todo = [], [pid]
+    while todo:
+        for child in children.get(todo.pop(), []):
+            found.append(child)
+            todo.append(child)
+    return found

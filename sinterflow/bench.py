@@ -89,23 +89,24 @@ def bench_calibration(work: Path) -> dict:
 # Many-particle throughput: simple-cubic blocks of PA12 spheres (consistent formulation, Δt = tc/50 of the pair)
 # with the sintering model and with LIGGGHTS' stock Hertz model on the same particles, Δt and neighbour
 # settings, on the MPI engine with 1 and 2 ranks.  Steps per run keep each run near 1-3 s of engine loop.
-BLOCK_SIZES = ((10, 3000), (20, 400))   # (particles per edge, steps)
+BLOCK_SIZES = ((10, 3000), (20, 400))   # (particles per edge, steps); steps divisible by 20   # (particles per edge, steps)
 BLOCK_REPEATS = 3
 
 
 def _loop_times(log_text: str) -> tuple[float, float]:
-    """(loop time, pair time) [s] from LIGGGHTS' closing timing breakdown."""
+    """(loop time without output, pair time) [s] from LIGGGHTS' closing timing breakdown."""
     import re
 
     loop = re.search(r"^Loop time of ([0-9.eE+-]+) on", log_text, re.M)
     pair = re.search(r"^Pair\s+time \(%\) = ([0-9.eE+-]+)", log_text, re.M)
-    if not loop or not pair:
-        raise SystemExit("the engine log has no timing breakdown (Loop time / Pair time)")
-    return float(loop.group(1)), float(pair.group(1))
+    output = re.search(r"^Outpt\s+time \(%\) = ([0-9.eE+-]+)", log_text, re.M)
+    if not loop or not pair or not output:
+        raise SystemExit("the engine log has no timing breakdown (Loop, Pair, Outpt time)")
+    return float(loop.group(1)) - float(output.group(1)), float(pair.group(1))
 
 
 def block_throughput(engine, work: Path, n: int, steps: int, *, model: str, ranks: int) -> dict:
-    """One timed block run: particle-steps per second of the engine loop, pair time per contact-step."""
+    """One timed block run: particle-steps/s of the engine loop (output excluded), pair time per contact-step."""
     from sinterflow import block as blocks
     from sinterflow.config import load_config
     from sinterflow.physics.parameters import time_grid
@@ -115,9 +116,9 @@ def block_throughput(engine, work: Path, n: int, steps: int, *, model: str, rank
     dt = time_grid(params, 1.0, 0.05)[0]
     # hertz: soft enough that the non-adhesive block stays closed for 20 times the run's duration
     modulus = blocks.hertz_modulus_for_slow_release(block, 20 * steps * dt) if model == "hertz" else None
-    outputs = 10
+    outputs = 20  # contacts counted at every output (output time is not part of the timing)
     deck = blocks.render(block, model=model, dt=dt, steps_per_output=steps // outputs, outputs=outputs,
-                         processors=f"{ranks} 1 1", hertz_youngs_modulus=modulus,
+                         processors=f"{ranks} 1 1", hertz_youngs_modulus=modulus, atom_dump=False,
                          liggghts_version=engine.liggghts_version)
     run_dir = work / f"block{n}-{model}-np{ranks}-{time.perf_counter_ns()}"
     blocks.run_block(engine, run_dir, block, deck, ranks=ranks)

@@ -38,8 +38,10 @@ def log_tail(run_dir: Path, lines: int = 12) -> str:
 
 
 # OpenMPI's mpirun on a shared machine: no core binding (other jobs share the cores), more ranks than
-# cores allowed, and (only when sinterflow runs as root, as in containers and CI) root allowed.
-MPIRUN_FLAGS = ("--bind-to", "none", "--oversubscribe")
+# cores allowed, waiting ranks yield their core instead of spinning (measured on the shared 2-core machine:
+# an 8000-particle block on 2 ranks took 12.2 s of engine loop spinning, 1.8 s yielding), and (only when
+# sinterflow runs as root, as in containers and CI) root allowed.
+MPIRUN_FLAGS = ("--bind-to", "none", "--oversubscribe", "--mca", "mpi_yield_when_idle", "1")
 MPIRUN_ROOT_ENV = {"OMPI_ALLOW_RUN_AS_ROOT": "1", "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM": "1"}
 
 

@@ -132,6 +132,7 @@ namespace ContactModels
       registry.connect("sinterFormulation", formulation, caller);
       registry.connect("sinterFluidLimit", fluidLimit, caller);
 
+      memoType[0] = memoType[1] = -1;                 // the properties may have changed
       if (force->cg_active())
         error->cg(FLERR, caller);
     }
@@ -162,11 +163,12 @@ namespace ContactModels
 
       // spec 2, steps 1-2: fluid limit, slope, unloading stiffness
       const double deltaf = (fluidLimit[it][jt] > 0.5 ? k2max / (k2max - kl) : 1.0) * phif * diam;
-      const double dk = (k2max / kl - 1.0) / deltaf;
+      const double dk = (unloadingRatio[it][jt] - 1.0) / deltaf;   // (k2max/k1 - 1)/delta_f
       const double k2hat = kl * (1.0 + dk * deltap);
 
-      // step 3: loading branch
-      const double d0 = delta / (1.0 + 1.0 / (dk * delta));
+      // step 3: loading branch, d0 = delta/(1 + 1/(dk delta)) with one division
+      const double dkdelta = dk * delta;
+      const double d0 = dkdelta * delta / (dkdelta + 1.0);
       deltap = std::max(deltap, std::min(d0, deltaf));
 
       // step 4: elastic force
@@ -228,15 +230,21 @@ namespace ContactModels
     // Constant adhesive force Fa [N].  Reference: f_a * D.  Consistent (spec 3b):
     // the virgin-branch elastic force of spec 2 at delta0 = D (a0/R)^2, so that the
     // adhesive equilibrium is the JKR neck a0/R = (9 pi C0 gamma / D)^(1/3).
+    // Fa depends only on the type pair and D, so the last value is kept: in a block or bed of
+    // equal spheres every contact reuses it and the cbrt is computed once, not per contact and step.
     inline double adhesionForce(int it, int jt, double diam, double kl, double dk) const
     {
       if (formulation[it][jt] <= 0.5)
         return adhesion[it][jt] * diam;
+      if (it == memoType[0] && jt == memoType[1] && diam == memoDiam && kl == memoK1 && dk == memoDk)
+        return memoForce;
       const double a0 = cbrt(9.0 * M_PI * compliance[it][jt] * surfaceTension[it][jt] / diam);
       const double delta0 = diam * a0 * a0;
       const double x = dk * delta0;
       // virgin branch: delta_p = delta x/(1+x), k2hat = k1 (1 + dk delta_p)
-      return kl * delta0 * (1.0 + x + x * x) / ((1.0 + x) * (1.0 + x));
+      memoForce = kl * delta0 * (1.0 + x + x * x) / ((1.0 + x) * (1.0 + x));
+      memoType[0] = it; memoType[1] = jt; memoDiam = diam; memoK1 = kl; memoDk = dk;
+      return memoForce;
     }
 
     // spec 3a: the published implementation's rates (not dimensionally consistent)
@@ -285,27 +293,34 @@ namespace ContactModels
       const double gam = surfaceTension[it][jt];
       const double c1 = fluidity[it][jt];
       const double dc = separationDistance[it][jt];
-      const double a0sq = pow(9.0 * M_PI * compliance[it][jt] * gam / diam, 2.0 / 3.0);
-      const double r2 = delta / diam;                  // (a/R)^2
-      if (r2 <= a0sq) { regime = 1; return 0.0; }
+      // Per contact and step, so no pow(): (a0/R)^3 = 9 pi C0 gamma / D, and r2 <= (a0/R)^2
+      // is tested as r2^3 <= ((a0/R)^3)^2.
+      const double invDiam = 1.0 / diam;               // one division, reused (this runs per contact and step)
+      const double a0cube = 9.0 * M_PI * compliance[it][jt] * gam * invDiam;
+      const double r2 = delta * invDiam;               // (a/R)^2
+      if (r2 * r2 * r2 <= a0cube * a0cube) { regime = 1; return 0.0; }
       const double pi3 = M_PI * M_PI * M_PI;
-      // (a1/R)^7 = A t ; (a2/R)^2 = B t
-      const double A = (63.0 * pi3 / 16.0) * (dc / diam) * (dc / diam) * (2.0 * c1 * gam / diam);
-      const double B = 8.0 * c1 * gam / diam;
-      const double t1 = pow(r2, 3.5) / A;
-      const double t2 = r2 / B;
+      // (a1/R)^7 = A t ; (a2/R)^2 = B t ; pseudo-times t1 = r2^3.5/A, t2 = r2/B
+      const double dcd = dc * invDiam;
+      const double A = (63.0 * pi3 / 16.0) * dcd * dcd * (2.0 * c1 * gam * invDiam);
+      const double B = 8.0 * c1 * gam * invDiam;
+      const double r5 = r2 * r2 * sqrt(r2);            // (a/R)^5 = r2^2.5
       double g;                                        // d(delta_an)/dt at t* [m/s]
-      if (t1 <= t2) { regime = 2; g = (2.0 / 7.0) * delta / t1; }
-      else          { regime = 3; g = diam * B; }
+      if (r5 * B <= A) { regime = 2; g = (2.0 / 7.0) * delta * A / (r5 * r2); }   // t1 <= t2: (2/7) delta/t1
+      else             { regime = 3; g = diam * B; }
       if (!(g > 0.0)) return 0.0;
       const double dt = update->dt;
       const double overlapRate = -vn;                  // d delta/dt
       const double x = g * k2hat * dt / fa;
       const double steady = fa * overlapRate / g;
-      const double increment = overlapRate * dt - (fn - steady) * expm1(-x) / k2hat;
+      // expm1(-x) is exactly -1 in double precision once x > 37.5: skip the call there
+      const double relax = x > 40.0 ? -1.0 : expm1(-x);
+      const double increment = overlapRate * dt - (fn - steady) * relax / k2hat;
       return increment / dt;
     }
 
+    mutable int memoType[2] = {-1, -1};            // the last (type pair, D, k1, dk) -> Fa of adhesionForce
+    mutable double memoDiam = 0.0, memoK1 = 0.0, memoDk = 0.0, memoForce = 0.0;
     double **k1, **unloadingRatio, **cohesionRatio, **plasticityDepth, **damping, **adhesion;
     double **surfaceTension, **compliance, **fluidity, **separationDistance, **formulation, **fluidLimit;
     int history_offset;

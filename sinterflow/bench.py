@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -88,21 +90,25 @@ def bench_calibration(work: Path) -> dict:
 
 # Many-particle throughput: simple-cubic blocks of PA12 spheres (consistent formulation, Δt = tc/50 of the pair)
 # with the sintering model and with LIGGGHTS' stock Hertz model on the same particles, Δt and neighbour
-# settings, on the MPI engine with 1 and 2 ranks.  Steps per run keep each run near 1-3 s of engine loop.
-BLOCK_SIZES = ((10, 3000), (20, 400))   # (particles per edge, steps); steps divisible by 20   # (particles per edge, steps)
+# settings, on the MPI engine with 1 and 2 ranks.  The sintering blocks first run 0.05 s untimed, so that the
+# timed steps see the visco-elastic regime (where a sintering run spends its time), not only the cheap
+# adhesive start.  Timings: LIGGGHTS' own loop and pair times of the timed run (output excluded), and the
+# CPU time of the engine's processes (wall time on a shared machine also measures the other users).
+BLOCK_SIZES = ((10, 3000), (20, 600))   # (particles per edge, timed steps); steps divisible by 20
+BLOCK_WARMUP_S = 0.05
 BLOCK_REPEATS = 3
 
 
 def _loop_times(log_text: str) -> tuple[float, float]:
-    """(loop time without output, pair time) [s] from LIGGGHTS' closing timing breakdown."""
+    """(loop time without output, pair time) [s] of the last run in LIGGGHTS' log."""
     import re
 
-    loop = re.search(r"^Loop time of ([0-9.eE+-]+) on", log_text, re.M)
-    pair = re.search(r"^Pair\s+time \(%\) = ([0-9.eE+-]+)", log_text, re.M)
-    output = re.search(r"^Outpt\s+time \(%\) = ([0-9.eE+-]+)", log_text, re.M)
+    loop = re.findall(r"^Loop time of ([0-9.eE+-]+) on", log_text, re.M)
+    pair = re.findall(r"^Pair\s+time \(%\) = ([0-9.eE+-]+)", log_text, re.M)
+    output = re.findall(r"^Outpt\s+time \(%\) = ([0-9.eE+-]+)", log_text, re.M)
     if not loop or not pair or not output:
         raise SystemExit("the engine log has no timing breakdown (Loop, Pair, Outpt time)")
-    return float(loop.group(1)) - float(output.group(1)), float(pair.group(1))
+    return float(loop[-1]) - float(output[-1]), float(pair[-1])
 
 
 def block_throughput(engine, work: Path, n: int, steps: int, *, model: str, ranks: int) -> dict:
@@ -117,22 +123,31 @@ def block_throughput(engine, work: Path, n: int, steps: int, *, model: str, rank
     # hertz: soft enough that the non-adhesive block stays closed for 20 times the run's duration
     modulus = blocks.hertz_modulus_for_slow_release(block, 20 * steps * dt) if model == "hertz" else None
     outputs = 20  # contacts counted at every output (output time is not part of the timing)
-    deck = blocks.render(block, model=model, dt=dt, steps_per_output=steps // outputs, outputs=outputs,
+    per_output = steps // outputs
+    warmup = per_output * round(BLOCK_WARMUP_S / dt / per_output) if model == "sintering" else 0
+    deck = blocks.render(block, model=model, dt=dt, steps_per_output=per_output, outputs=outputs,
                          processors=f"{ranks} 1 1", hertz_youngs_modulus=modulus, atom_dump=False,
-                         liggghts_version=engine.liggghts_version)
+                         warmup_steps=warmup, liggghts_version=engine.liggghts_version)
     run_dir = work / f"block{n}-{model}-np{ranks}-{time.perf_counter_ns()}"
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     blocks.run_block(engine, run_dir, block, deck, ranks=ranks)
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime)
     loop, pair = _loop_times((run_dir / "log.liggghts").read_text())
     columns = blocks.SINTERING_COLUMNS if model == "sintering" else ("overlap",)
     dump_steps, contacts = blocks.read_contacts(run_dir / blocks.DUMP_NAME, columns)
-    counts = np.sum([np.isfinite(c["overlap"]) for c in contacts.values()], axis=0)
-    if counts[0] != 3 * n * n * (n - 1):
-        raise SystemExit(f"{model} block {n}^3 starts with {counts[0]} contacts, not {3 * n * n * (n - 1)}")
+    timed = dump_steps >= warmup
+    dump_steps = dump_steps[timed]
+    counts = np.sum([np.isfinite(c["overlap"][timed]) for c in contacts.values()], axis=0)
+    regimes = np.array([c["regime"][timed][-1] for c in contacts.values()]) if model == "sintering" else None
+    if len(dump_steps) != outputs + 1 or (model == "hertz" and counts[0] != 3 * n * n * (n - 1)):
+        raise SystemExit(f"{model} block {n}^3: {counts[:1]} contacts in {len(dump_steps)} timed outputs")
     # contact-steps by the trapezoid rule over the outputs (a sintering block loses some contacts early on)
     contact_steps = float(np.sum(0.5 * (counts[1:] + counts[:-1]) * np.diff(dump_steps)))
     rmtree(run_dir, ignore_errors=True)
-    return {"loop_s": loop, "pair_s": pair, "particle_steps_per_s": n**3 * dump_steps[-1] / loop,
+    return {"loop_s": loop, "pair_s": pair, "cpu_s": cpu, "particle_steps_per_s": n**3 * steps / loop,
             "contacts_start": int(counts[0]), "contacts_end": int(counts[-1]),
+            "regime2_fraction": float(np.mean(regimes[np.isfinite(regimes)] >= 2)) if regimes is not None else None,
             "pair_s_per_contact_step": pair / contact_steps}
 
 
@@ -172,15 +187,22 @@ def bench_blocks(work: Path, repeats: int = BLOCK_REPEATS) -> dict[str, dict]:
                 "pair_cost_vs_hertz": float(np.median(cost)), "cost_spread": f"{min(cost):.3g}-{max(cost):.3g}",
                 "throughput_hertz_over_sintering": float(np.median(loop)),
                 "contacts_start_end": f"{samples[sinter][0]['contacts_start']}/{samples[sinter][0]['contacts_end']}",
+                "in_regime_2_or_3": samples[sinter][0]["regime2_fraction"],
             }
     for model in ("sintering", "hertz"):
         n = BLOCK_SIZES[-1][0]
         one, two = samples[(n, model, 1)], samples[(n, model, 2)]
         efficiency = [a["loop_s"] / (2.0 * b["loop_s"]) for a, b in zip(one, two)]
+        # CPU-time efficiency: the work two ranks do for the same steps (ghosts, communication) against one
+        # rank's; the wall-clock efficiency reaches it on two otherwise idle cores
+        cpu_efficiency = [a["cpu_s"] / b["cpu_s"] for a, b in zip(one, two)]
         rows[f"2-rank efficiency, {n**3} {model}"] = {
             "target": ">= 0.80" if model == "sintering" else "(reference)",
-            "efficiency": float(np.median(efficiency)),
-            "spread": f"{min(efficiency):.3g}-{max(efficiency):.3g}", "repeats": len(efficiency)}
+            "wall_efficiency": float(np.median(efficiency)),
+            "spread": f"{min(efficiency):.3g}-{max(efficiency):.3g}",
+            "cpu_time_efficiency": float(np.median(cpu_efficiency)),
+            "cpu_spread": f"{min(cpu_efficiency):.3g}-{max(cpu_efficiency):.3g}", "repeats": len(efficiency),
+            "load_average_1min": os.getloadavg()[0]}
     return rows
 
 

@@ -91,7 +91,7 @@ def data_file(block: Block) -> str:
 
 def render(block: Block, *, model: str = "sintering", dt: float, steps_per_output: int, outputs: int,
            processors: str = "* * *", hertz_youngs_modulus: float | None = None, atom_dump: bool = True,
-           liggghts_version: str = "3.8.0") -> str:
+           warmup_steps: int = 0, liggghts_version: str = "3.8.0") -> str:
     """The block's LIGGGHTS deck for the sintering model, or LIGGGHTS' stock hertz model (benchmark baseline)."""
     from sinterflow.simulate import PROPERTIES
 
@@ -116,7 +116,7 @@ def render(block: Block, *, model: str = "sintering", dt: float, steps_per_outpu
         "box": {"lo": "%.17g" % lo, "hi": "%.17g" % hi}, "processors": processors,
         "skin": 0.1 * p.radius, "properties": properties, "dt": dt, "steps_per_output": steps_per_output,
         "steps": steps_per_output * outputs, "dump_file": DUMP_NAME, "atoms_file": ATOMS_NAME,
-        "data_file": DATA_NAME, "atom_dump": atom_dump,
+        "data_file": DATA_NAME, "atom_dump": atom_dump, "warmup_steps": warmup_steps,
         "liggghts_version": liggghts_version,
     }
     return _ENV.get_template(TEMPLATE).render(**context)

@@ -102,6 +102,8 @@ def render(block: Block, *, model: str = "sintering", dt: float, steps_per_outpu
     elif model == "hertz":
         if hertz_youngs_modulus is None:
             raise ValueError("the hertz block needs hertz_youngs_modulus [Pa]")
+        # benchmark-only values (they set no result): timing does not depend on them, and the modulus
+        # only has to keep the non-adhesive block closed while it is timed
         properties = [
             {"name": "m1", "kind": "youngsModulus", "setting": "peratomtype %.17g" % hertz_youngs_modulus},
             {"name": "m2", "kind": "poissonsRatio", "setting": "peratomtype 0.3"},
@@ -145,7 +147,7 @@ def run_block(engine: Engine, run_dir: Path, block: Block, deck: str, *, ranks: 
     if grid and len(fixed) == 3 and math.prod(fixed) != ranks:
         raise EngineError(f"The block deck's processor grid `processors {' '.join(grid.groups())}` needs "
                           f"{math.prod(fixed)} MPI ranks, not {ranks}; nothing was run.",
-                          fix="render the deck with processors=f'{ranks} 1 1' (or '* * *'), or launch that many.")
+                          fix=f"render the deck with processors='{ranks} 1 1' (or '* * *'), or launch that many ranks.")
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / DATA_NAME).write_text(data_file(block))

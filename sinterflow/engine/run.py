@@ -5,6 +5,8 @@ from __future__ import annotations
 import ctypes
 import json
 import os
+import re
+import shutil
 import signal
 import socket
 import subprocess
@@ -43,15 +45,48 @@ def log_tail(run_dir: Path, lines: int = 12) -> str:
     return "(the engine wrote nothing)"
 
 
-def run_deck(engine: Engine, run_dir: Path, deck_name: str, *, timeout_s: float,
+# OpenMPI's mpirun on a shared machine: no core binding (other jobs share the cores), more ranks than
+# cores allowed, waiting ranks yield their core instead of spinning (measured on the shared 2-core machine:
+# an 8000-particle block on 2 ranks took 12.2 s of engine loop spinning, 1.8 s yielding), and (only when
+# sinterflow runs as root, as in containers and CI) root allowed.
+MPIRUN_FLAGS = ("--bind-to", "none", "--oversubscribe", "--mca", "mpi_yield_when_idle", "1")
+MPIRUN_ROOT_ENV = {"OMPI_ALLOW_RUN_AS_ROOT": "1", "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM": "1"}
+
+
+def launch_command(engine: Engine, deck_name: str, ranks: int = 1) -> tuple[list[str], dict[str, str] | None]:
+    """The engine's command line and environment (None: inherited): `mpirun -np N ...` for an MPI engine."""
+    args = [engine.path, "-in", deck_name, "-log", LOG_NAME, "-echo", "none"]
+    if not isinstance(ranks, int) or isinstance(ranks, bool) or ranks < 1:
+        raise EngineError(f"The number of MPI ranks must be a whole number >= 1, not {ranks!r}.",
+                          fix="give ranks=1 (serial) or more (needs the MPI engine).")
+    if not engine.mpi:
+        if ranks > 1:
+            raise EngineError(f"{ranks} MPI ranks were asked for, but the engine {engine.path} is a serial "
+                              "binary (it runs on one process only).",
+                              fix="build the MPI engine with `sinterflow engine build --mpi` and use it "
+                                  "(find_engine(mpi=True), or SINTERFLOW_LIGGGHTS_MPI / --engine), or run on 1 rank.")
+        return args, None
+    mpirun = shutil.which("mpirun")
+    if mpirun is None:
+        raise EngineError(f"The engine {engine.path} is an MPI binary, but mpirun is not installed.",
+                          fix="`apt-get install openmpi-bin libopenmpi-dev` (as root), or use the serial engine.")
+    env = dict(os.environ)
+    if os.geteuid() == 0:
+        env.update(MPIRUN_ROOT_ENV)
+    return [mpirun, "-np", str(ranks), *MPIRUN_FLAGS, *args], env
+
+
+def run_deck(engine: Engine, run_dir: Path, deck_name: str, *, timeout_s: float, ranks: int = 1,
              outputs: Sequence[str] = ()) -> RunResult:
-    """Run `engine -in deck_name` in run_dir; raise EngineError on crash, timeout or a missing output.
+    """Run `engine -in deck_name` in run_dir (on `ranks` MPI ranks); raise EngineError on crash, timeout or a
+    missing output.
 
     outputs are the files the deck makes the engine write: sinterflow's own copies from an earlier launch
     in run_dir are removed first (after stopping an engine of that launch that outlived its parent), and
     each must exist afterwards, so that a result is never parsed from a file this launch did not write.
     """
     run_dir = Path(run_dir)
+    command, env = launch_command(engine, deck_name, ranks)
     screen = run_dir / SCREEN_NAME
     stop_orphan(run_dir)
     for name in (LOG_NAME, SCREEN_NAME, *outputs):
@@ -59,8 +94,7 @@ def run_deck(engine: Engine, run_dir: Path, deck_name: str, *, timeout_s: float,
     started = time.perf_counter()
     with open(screen, "w") as out:
         try:
-            proc = subprocess.Popen([engine.path, "-in", deck_name, "-log", LOG_NAME, "-echo", "none"],
-                                    cwd=run_dir, stdout=out, stderr=subprocess.STDOUT,
+            proc = subprocess.Popen(command, cwd=run_dir, stdout=out, stderr=subprocess.STDOUT, env=env,
                                     stdin=subprocess.DEVNULL, start_new_session=True,
                                     preexec_fn=_die_with_parent(os.getpid()))
         except OSError as exc:
@@ -81,6 +115,8 @@ def run_deck(engine: Engine, run_dir: Path, deck_name: str, *, timeout_s: float,
         finally:
             _RUNNING.discard(proc.pid)
     wall = time.perf_counter() - started
+    if returncode != 0 and engine.mpi:
+        _raise_rank_error(run_dir, deck_name, ranks)
     if returncode != 0:
         how = f"was killed by signal {-returncode}" if returncode < 0 else f"exited with code {returncode}"
         raise EngineError(f"The engine run {how}. Its last lines:\n{log_tail(run_dir)}\n", run_dir=run_dir,
@@ -187,10 +223,49 @@ def kill_running_engines() -> None:
             pass
 
 
+def _raise_rank_error(run_dir: Path, deck_name: str, ranks: int) -> None:
+    """LIGGGHTS' 'processors != physical processors' (any rank's) as one paragraph; nothing if it is not that."""
+    screen = run_dir / SCREEN_NAME
+    text = screen.read_text(errors="replace") if screen.is_file() else ""
+    if "Specified processors != physical processors" not in text:
+        return
+    grid = re.search(r"^\s*processors\s+(.+?)\s*$", (run_dir / deck_name).read_text(errors="replace"), re.M)
+    asked = grid.group(1) if grid else "(not found)"
+    raise EngineError(f"The deck {deck_name} fixes the MPI processor grid to `processors {asked}`, which does not "
+                      f"match the {ranks} rank(s) the engine was launched on (LIGGGHTS: 'Specified processors != "
+                      "physical processors'); nothing was computed.", run_dir=run_dir,
+                      fix="launch as many ranks as the grid's product, or use `processors * 1 1` (or `* * *`) to "
+                          "let LIGGGHTS split the domain for any number of ranks.")
+
+
 def _kill(proc: subprocess.Popen) -> None:
-    """Kill the engine and its process group."""
+    """Kill the engine, its process group and every process it started (mpirun gives its ranks groups of their own)."""
+    ranks = _descendants(proc.pid)
     try:
         os.killpg(proc.pid, signal.SIGKILL)
     except (ProcessLookupError, PermissionError):
         proc.kill()
+    for pid in ranks:
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except (ProcessLookupError, PermissionError):
+            pass
     proc.wait()
+
+
+def _descendants(pid: int) -> list[int]:
+    """Process ids of every descendant of pid (from /proc; empty where there is no /proc)."""
+    children: dict[int, list[int]] = {}
+    for entry in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            stat = entry.read_text()
+        except OSError:
+            continue
+        fields = stat[stat.rfind(")") + 2:].split()  # after "pid (comm) ": state ppid ...
+        children.setdefault(int(fields[1]), []).append(int(entry.parent.name))
+    found, todo = [], [pid]
+    while todo:
+        for child in children.get(todo.pop(), []):
+            found.append(child)
+            todo.append(child)
+    return found

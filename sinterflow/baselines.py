@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
 from sinterflow import materials
-from sinterflow.config import DataSet, load_config, read_curve
+from sinterflow.config import DataSet, load_config
 from sinterflow.physics import analytic
 
 
@@ -49,40 +48,3 @@ def _both_methods(data: DataSet, surface_tension: float) -> dict:
     by_method = {m: fit_frenkel(data, surface_tension, method=m) for m in ("least_squares", "max_overlap")}
     return {**by_method["least_squares"],
             "by_method": {m: fit["fits"] for m, fit in by_method.items()}}
-
-
-def predict_from_calibration(calibration_dir: Path, data_files: list[Path], output_dir: Path, *,
-                             engine=None) -> dict:
-    """Simulate other measured curves from their radius alone at a calibration's posterior mean."""
-    from sinterflow.plots import plot_prediction
-    from sinterflow.simulate import simulate_many
-
-    calibration_dir, output_dir = Path(calibration_dir), Path(output_dir)
-    result = json.loads((calibration_dir / "calibration.json").read_text())
-    cfg = load_config(result["config_file"])
-    mean = {name: value["mean"] for name, value in result["parameters"].items()}
-    datasets = [read_curve(Path(f)) for f in data_files]
-    params = [cfg.pair(radius=d.radius, formulation=result["formulation"], **mean) for d in datasets]
-    t_end = max(cfg.t_end, max(d.time_s[-1] for d in datasets))
-    output_dir.mkdir(parents=True, exist_ok=True)
-    curves = simulate_many(params, t_end=t_end, output_interval=cfg.output_interval, run_dir=output_dir / "engine",
-                           engine=engine)
-    rows, rmse = [], {}
-    for data, curve in zip(datasets, curves):
-        t, y = np.asarray(data.time_s), np.asarray(data.neck_ratio)
-        keep = t > 0
-        predicted = np.interp(t[keep], curve.time_s, curve.neck_ratio)
-        rmse[data.label] = float(np.sqrt(np.mean((predicted - y[keep]) ** 2)))
-        rows.append({"label": data.label, "file": str(data.path), "radius_m": data.radius, "rmse": rmse[data.label],
-                     "points": int(keep.sum()), "calibrated_on": [d["label"] for d in result["data"]]})
-    plot_prediction(curves, datasets, output_dir / "prediction.png", rmse=rmse,
-                    title=f"{cfg.material} {cfg.state}: prediction from radius alone ({result['formulation']})")
-    lines = ["# sinterflow prediction at the posterior mean of " + str(calibration_dir),
-             "# units: time_s [s], a_over_R [1]", "dataset,time_s,a_over_R"]
-    for data, curve in zip(datasets, curves):
-        lines += [f"{data.label},{t:.10g},{v:.10g}" for t, v in zip(curve.time_s, curve.neck_ratio)]
-    (output_dir / "prediction.csv").write_text("\n".join(lines) + "\n")
-    summary = {"calibration": str(calibration_dir), "formulation": result["formulation"], "parameters": mean,
-               "units": {"separation_distance": "m", "fluidity": "1/(Pa s)", "rmse": "1 (a/R)"}, "curves": rows}
-    (output_dir / "prediction.json").write_text(json.dumps(summary, indent=2) + "\n")
-    return summary

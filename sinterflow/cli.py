@@ -157,9 +157,12 @@ def batch(config: Path, table: Path, output: Path, formulation, t_end, engine_pa
 @click.option("--max-iterations", type=int, default=None, help="Override calibration.max_iterations.")
 @click.option("--restart-if-changed", is_flag=True,
               help="With --resume: start afresh instead of refusing when the config or engine changed.")
+@click.option("--figure-format", "figure_formats", type=click.Choice(["pdf", "svg"]), multiple=True,
+              help="Also write the final figures in this format (PNG always); repeatable.")
+@click.option("--log-log", is_flag=True, help="Also write prediction_loglog.png (t^(1/7) and t^(1/2) as slopes).")
 @user_errors
 def calibrate(config: Path, output: Path, formulation, jobs, executor, scheduler, resume, engine_path,
-              quiet, num_samples, max_iterations, restart_if_changed) -> None:
+              quiet, num_samples, max_iterations, restart_if_changed, figure_formats, log_log) -> None:
     """Calibrate δc and C1 against the measured curve(s) of CONFIG with the iterative Bayesian filter."""
     from sinterflow.calibration.loop import Calibration, Progress
     from sinterflow.config import load_config
@@ -176,14 +179,17 @@ def calibrate(config: Path, output: Path, formulation, jobs, executor, scheduler
     try:
         cal = Calibration(cfg, output, formulation=formulation, executor=pool, engine=found, resume=resume,
                           progress=Progress(enabled=not quiet), num_samples=num_samples,
-                          max_iterations=max_iterations, restart_if_changed=restart_if_changed)
+                          max_iterations=max_iterations, restart_if_changed=restart_if_changed,
+                          figure_formats=figure_formats, log_log=log_log)
         result = cal.run()
     finally:
         pool.close()
-    params = ", ".join(f"{n} = {v['mean']:.4g} ± {v['cv_percent']:.2g} %" for n, v in result["parameters"].items())
+    params = ", ".join(f"{n} = {v['mean']:.4g} ± {v['cv_percent']:.2g} % (90 %: {v['q05']:.3g} to {v['q95']:.3g})"
+                       for n, v in result["parameters"].items())
     rmse = ", ".join(f"{k}: {v:.4f}" for k, v in result["rmse"].items())
-    click.echo(f"{output}: {params}; RMSE {rmse}; {result['iterations']} iterations, stopped by "
-               f"{result['stopped_by']['criterion']}")
+    noise = ", ".join(f"{k}: {v['std']:.3g}" for k, v in result["noise"].items() if v.get("std") is not None)
+    state = "converged" if result["converged"] else "NOT CONVERGED (see the warning above)"
+    click.echo(f"{output}: {params}; noise std {noise}; RMSE {rmse}; {result['iterations']} iterations, {state}")
 
 
 @main.command("fit-frenkel")
@@ -236,19 +242,25 @@ def fit_frenkel(data, radius, material, surface_tension, config_path, method, ou
 @click.argument("data", nargs=-1, required=True, type=click.Path(path_type=Path))
 @click.option("--output", "-o", type=click.Path(path_type=Path), required=True)
 @click.option("--engine", "engine_path", default=None, help="A LIGGGHTS binary instead of the cached build.")
+@click.option("--figure-format", "figure_formats", type=click.Choice(["pdf", "svg"]), multiple=True,
+              help="Also write prediction.<fmt> (PNG always); repeatable.")
+@click.option("--log-log", is_flag=True, help="Also write prediction_loglog.png.")
 @user_errors
-def predict(calibration_dir: Path, data, output: Path, engine_path) -> None:
-    """Predict measured curves DATA from their radius alone at CALIBRATION_DIR's posterior mean."""
-    from sinterflow.baselines import predict_from_calibration
+def predict(calibration_dir: Path, data, output: Path, engine_path, figure_formats, log_log) -> None:
+    """Predict measured curves DATA from their radius alone: posterior-mean curve and 5/50/95 % bands."""
+    from sinterflow.calibration.predict import load_calibration, predict_from_calibration
+    from sinterflow.config import read_curve
     from sinterflow.engine.profile import find_engine
-    from sinterflow.errors import ConfigError
 
-    if not (Path(calibration_dir) / "calibration.json").is_file():
-        raise ConfigError("holds no calibration.json.", path=calibration_dir,
-                          fix="run `sinterflow calibrate` into it first.")
-    summary = predict_from_calibration(calibration_dir, list(data), output, engine=find_engine(engine_path))
+    load_calibration(calibration_dir)            # the one-paragraph error before any engine run
+    for path in data:
+        read_curve(Path(path))
+    summary = predict_from_calibration(calibration_dir, list(data), output, engine=find_engine(engine_path),
+                                       figure_formats=figure_formats, log_log=log_log)
     for row in summary["curves"]:
-        click.echo(f"{row['label']}: R = {row['radius_m'] * 1e6:.4g} µm, RMSE {row['rmse']:.4f}")
+        click.echo(f"{row['label']}: R = {row['radius_m'] * 1e6:.4g} µm, RMSE {row['rmse']:.4f}, "
+                   f"{100 * row['inside_90_predictive']:.0f} % of {row['points']} points inside the 90 % "
+                   f"predictive band ({100 * row['inside_90_credible']:.0f} % inside the credible band)")
 
 
 @main.command()

@@ -171,6 +171,7 @@ class DataSet:
     time_s: tuple[float, ...]
     neck_ratio: tuple[float, ...]
     label: str
+    neck_ratio_err: tuple[float, ...] | None = None   # optional a_over_R_err column: 1-σ error of a/R [-]
 
 
 @dataclass(frozen=True)
@@ -423,7 +424,11 @@ def _calibration(sec: Section, config_path: Path) -> CalibrationSettings:
 
 def read_curve(path: Path, *, radius: float | None = None, node: Node | None = None,
                label: str | None = None) -> DataSet:
-    """Read a measured a/R(t) CSV (columns time_s, a_over_R; '#' header with particle_radius_R_m)."""
+    """Read a measured a/R(t) CSV (columns time_s, a_over_R[, a_over_R_err]; '#' header with particle_radius_R_m).
+
+    The optional third column a_over_R_err is the 1-σ measurement error of a/R [-] per point; without it the
+    calibration treats the noise level of the file as unknown and estimates it (see calibration/posterior.py).
+    """
     def fail(message: str, fix: str, line: int | None = None) -> ConfigError:
         return ConfigError(message, path=path, line=line, field="a_over_R" if "a/R" in message else None, fix=fix)
 
@@ -432,8 +437,9 @@ def read_curve(path: Path, *, radius: float | None = None, node: Node | None = N
         raise where(f"the data file {path} does not exist.", fix="check the path (it is relative to the "
                     "config file); the shipped measured curves are in data/neck_growth/ (see its INDEX.md).")
     header_radius = None
-    times, ratios = [], []
+    times, ratios, errors = [], [], []
     header_seen = False
+    with_errors = False
     for number, line in enumerate(path.read_text().splitlines(), start=1):
         text = line.strip()
         if not text:
@@ -448,17 +454,23 @@ def read_curve(path: Path, *, radius: float | None = None, node: Node | None = N
         cells = [c.strip() for c in text.split(",")]
         if not header_seen:
             header_seen = True
-            if cells[:2] == ["time_s", "a_over_R"]:
+            if cells in (["time_s", "a_over_R"], ["time_s", "a_over_R", "a_over_R_err"]):
+                with_errors = len(cells) == 3
                 continue
-            raise fail("should be the column header 'time_s,a_over_R'.",
+            raise fail("should be the column header 'time_s,a_over_R' (or 'time_s,a_over_R,a_over_R_err').",
                        "add the header line; times in s, neck ratio a/R dimensionless.", number)
         try:
             t, y = float(cells[0]), float(cells[1])
+            e = float(cells[2]) if with_errors else 1.0
         except (ValueError, IndexError):
-            raise fail(f"is not two numbers: {text!r}.",
-                       "each row is 'time_s,a_over_R' with plain numbers.", number) from None
-        if not (math.isfinite(t) and math.isfinite(y)):
+            columns = "time_s,a_over_R,a_over_R_err" if with_errors else "time_s,a_over_R"
+            raise fail(f"is not {3 if with_errors else 2} numbers: {text!r}.",
+                       f"each row is '{columns}' with plain numbers.", number) from None
+        if not (math.isfinite(t) and math.isfinite(y) and math.isfinite(e)):
             raise fail("holds a non-finite value.", "remove or correct it.", number)
+        if not e > 0:
+            raise ConfigError(f"a_over_R_err = {e} is not positive.", path=path, line=number, field="a_over_R_err",
+                              fix="give each point's 1-sigma error of a/R (> 0), or drop the column.")
         if y < 0:
             raise fail(f"a/R = {y} is negative.", "a neck ratio is >= 0; correct the value.",
                        number)
@@ -467,6 +479,7 @@ def read_curve(path: Path, *, radius: float | None = None, node: Node | None = N
                        "strictly increasing.", "sort the rows by time and remove duplicates.", number)
         times.append(t)
         ratios.append(y)
+        errors.append(e)
     if not times:
         raise fail("the data file has no data rows.", "add rows 'time_s,a_over_R' after the header.")
     chosen = radius if radius is not None else header_radius
@@ -474,4 +487,4 @@ def read_curve(path: Path, *, radius: float | None = None, node: Node | None = N
         raise fail("gives no particle radius.", "add radius: M to its entry in the config, or a "
                    "'# particle_radius_R_m: ...' header line.")
     return DataSet(path=path, radius=chosen, time_s=tuple(times), neck_ratio=tuple(ratios),
-                   label=label or path.stem)
+                   label=label or path.stem, neck_ratio_err=tuple(errors) if with_errors else None)

@@ -10,6 +10,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from sinterflow.calibration.posterior import weighted_quantiles  # noqa: E402
+
 REGIME_COLOURS = {1: "#c7e9c0", 2: "#fdd0a2", 3: "#c6dbef"}
 REGIME_NAMES = {1: "1 adhesive (JKR)", 2: "2 visco-elastic", 3: "3 viscous"}
 
@@ -57,18 +59,6 @@ def plot_curve(curve, path: Path, *, times: dict | None = None, data=None) -> No
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
-
-
-def weighted_quantiles(values: np.ndarray, weights: np.ndarray, quantiles) -> np.ndarray:
-    """Quantiles along axis 0 of values (N, T) with sample weights (N,)."""
-    order = np.argsort(values, axis=0)
-    out = np.empty((len(quantiles), values.shape[1]))
-    for j in range(values.shape[1]):
-        v = values[order[:, j], j]
-        w = np.cumsum(weights[order[:, j]])
-        w = w / w[-1]
-        out[:, j] = np.interp(quantiles, w, v)
-    return out
 
 
 def plot_parameter_space(values, weights, names, lower, upper, log_scale, path: Path, *, title: str = "") -> None:
@@ -124,21 +114,128 @@ def plot_ensemble(curves: list[list[dict]], weights: np.ndarray, observations, p
     plt.close(fig)
 
 
-def plot_prediction(curves, datasets, path: Path, *, rmse: dict, title: str = "") -> None:
-    """Posterior-mean DEM prediction against each measured curve."""
-    fig, ax = plt.subplots(figsize=(7, 4.5), dpi=120)
-    for j, (curve, data) in enumerate(zip(curves, datasets)):
-        colour = f"C{j}"
-        ax.plot(curve.time_s, curve.neck_ratio, "-", color=colour, lw=2,
-                label=f"DEM, R = {data.radius * 1e6:.4g} µm (RMSE {rmse[data.label]:.3f})")
-        ax.plot(data.time_s, data.neck_ratio, "o", color=colour, mfc="none", label=f"measured {data.label}")
-    ax.set_xlabel("time t [s]")
-    ax.set_ylabel("neck ratio a/R [-]")
-    ax.set_ylim(0, 1.4)
-    ax.set_xlim(0, max(c.time_s[-1] for c in curves))
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="lower right")
-    ax.set_title(title, fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path)
+AXIS_LABELS = {"separation_distance": "δc [m]", "fluidity": "C1 [1/(Pa s)]"}
+FIGURE_FORMATS = ("pdf", "svg")
+
+
+def save_all(fig, stem: Path, formats=()) -> list[Path]:
+    """Save fig as stem.png and as stem.<fmt> for each extra format (pdf, svg); close it; return the paths."""
+    paths = [Path(f"{stem}.png")] + [Path(f"{stem}.{fmt}") for fmt in formats if fmt != "png"]
+    for path in paths:
+        fig.savefig(path)
     plt.close(fig)
+    return paths
+
+
+def _axis_values(values: np.ndarray, log: bool) -> np.ndarray:
+    return np.log10(values) if log else values
+
+
+def corner_figure(values, weights, names, lower, upper, log_scale, *, title: str = "", bins: int = 30):
+    """Corner plot of the weighted posterior: marginal histograms with 5/50/95 % lines, joint 2-D histograms."""
+    d = len(names)
+    fig, axes = plt.subplots(d, d, figsize=(3.2 * d + 0.8, 3.2 * d), dpi=120, squeeze=False)
+    for i in range(d):
+        xi = _axis_values(values[:, i], log_scale[i])
+        lo_i, hi_i = _axis_values(np.array([lower[i], upper[i]]), log_scale[i])
+        q = weighted_quantiles(xi, weights, [0.05, 0.5, 0.95])
+        span = max(q[2] - q[0], 1e-12)
+        # show the posterior with some margin, clipped to the prior box
+        lim_i = (max(lo_i, q[0] - 1.5 * span), min(hi_i, q[2] + 1.5 * span))
+        for j in range(d):
+            ax = axes[i, j]
+            if j > i:
+                ax.axis("off")
+                continue
+            xj = _axis_values(values[:, j], log_scale[j])
+            lo_j, hi_j = _axis_values(np.array([lower[j], upper[j]]), log_scale[j])
+            qj = weighted_quantiles(xj, weights, [0.05, 0.5, 0.95])
+            span_j = max(qj[2] - qj[0], 1e-12)
+            lim_j = (max(lo_j, qj[0] - 1.5 * span_j), min(hi_j, qj[2] + 1.5 * span_j))
+            if i == j:
+                ax.hist(xi, bins=np.linspace(*lim_i, bins + 1), weights=weights, color="C0", alpha=0.7)
+                for value, style in zip(q, (":", "-", ":")):
+                    ax.axvline(value, color="k", ls=style, lw=1)
+                ax.set_yticks([])
+                ax.set_xlim(lim_i)
+                ax.set_title(f"{names[i]}: 5/50/95 % = " + ", ".join(
+                    f"{10 ** v if log_scale[i] else v:.3g}" for v in q), fontsize=8)
+            else:
+                ax.hist2d(xj, xi, bins=[np.linspace(*lim_j, bins + 1), np.linspace(*lim_i, bins + 1)],
+                          weights=weights, cmap="Blues")
+                ax.set_xlim(lim_j)
+                ax.set_ylim(lim_i)
+            if i == d - 1:
+                ax.set_xlabel(("log10 " if log_scale[j] else "") + AXIS_LABELS.get(names[j], names[j]))
+            if j == 0 and i > 0:
+                ax.set_ylabel(("log10 " if log_scale[i] else "") + AXIS_LABELS.get(names[i], names[i]))
+    fig.suptitle(f"{title}\nposterior (noise model in calibration.json); box: the prior", fontsize=9)
+    fig.tight_layout()
+    return fig
+
+
+def evolution_figure(summaries: list[dict], names, *, title: str = ""):
+    """Posterior mean ± std and the search's mean ± std of every parameter over the iterations."""
+    fig, axes = plt.subplots(1, len(names) + 1, figsize=(4.2 * (len(names) + 1), 3.8), dpi=120, squeeze=False)
+    k = np.array([s["iteration"] for s in summaries])
+    for ax, name in zip(axes[0], names):
+        for key, label, colour, shift in (("posterior", "posterior (noise model)", "C0", -0.08),
+                                          ("search", "search (filter σ)", "C1", 0.08)):
+            mean = np.array([s[key]["parameters"][name]["mean"] for s in summaries])
+            std = np.array([s[key]["parameters"][name]["std"] for s in summaries])
+            ax.errorbar(k + shift, mean, yerr=std, fmt="o-", color=colour, capsize=3, label=f"{label} mean ± std")
+        ax.set_xlabel("iteration")
+        ax.set_ylabel(AXIS_LABELS.get(name, name))
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    ax = axes[0][-1]
+    ax.semilogy(k, [s["posterior"]["ess"] for s in summaries], "o-", color="C0", label="posterior ESS [samples]")
+    ax.semilogy(k, [s["convergence"]["ess_needed"] for s in summaries], "--", color="grey", label="ESS needed")
+    ax.semilogy(k, [s["search"]["sigma"] for s in summaries], "s-", color="C1", label="search σ [-]")
+    ax.set_xlabel("iteration")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=7)
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    return fig
+
+
+def band_figure(bands: list[dict], datasets, *, rmse: dict, title: str = "", log_log: bool = False):
+    """Measured points, the posterior-mean curve, the 90 % credible and predictive bands (optionally log-log)."""
+    fig, axes = plt.subplots(1, len(bands), figsize=(7 * len(bands), 4.5), dpi=120, squeeze=False)
+    for ax, band, data in zip(axes[0], bands, datasets):
+        t = np.asarray(band["time_s"])
+        show = t > 0 if log_log else np.ones_like(t, dtype=bool)
+        ax.fill_between(t[show], band["predictive"][0][show], band["predictive"][2][show], color="C0", alpha=0.15,
+                        label="90 % predictive band (with noise)")
+        ax.fill_between(t[show], band["credible"][0][show], band["credible"][2][show], color="C0", alpha=0.4,
+                        label="90 % credible band (parameters only)")
+        ax.plot(t[show], band["mean_curve"][show], "k-", lw=1.8,
+                label=f"DEM at the posterior mean (RMSE {rmse[data.label]:.3f})")
+        td, yd = np.asarray(data.time_s), np.asarray(data.neck_ratio)
+        keep = td > 0 if log_log else np.ones_like(td, dtype=bool)
+        err = getattr(data, "neck_ratio_err", None)
+        ax.errorbar(td[keep], yd[keep], yerr=None if err is None else np.asarray(err)[keep], fmt="o", color="C3",
+                    mfc="none", label=f"measured {data.label}, R = {data.radius * 1e6:.4g} µm")
+        if log_log:
+            ax.set_xscale("log")
+            ax.set_yscale("log")
+            # guide slopes of the visco-elastic (t^1/7) and viscous (t^1/2) stages, through the mean curve
+            tt = t[show]
+            for slope, frac, style in ((1 / 7, 0.15, "--"), (1 / 2, 0.6, "-.")):
+                t0 = tt[0] * (tt[-1] / tt[0]) ** frac
+                y0 = float(np.interp(t0, tt, band["mean_curve"][show]))
+                guide = np.array([t0 / 4, t0 * 4])
+                ax.plot(guide, y0 * (guide / t0) ** slope, style, color="grey", lw=1.2,
+                        label=f"slope {'1/7' if slope < 0.2 else '1/2'}")
+            ax.set_ylim(max(0.05, float(np.nanmin(band["credible"][0][show])) * 0.8), 1.5)
+        else:
+            ax.set_xlim(0, t[-1])
+            ax.set_ylim(0, 1.4)
+        ax.set_xlabel("time t [s]")
+        ax.set_ylabel("neck ratio a/R [-]")
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=7, loc="lower right")
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    return fig

@@ -116,7 +116,9 @@ def parameter_rows(c: Campaign) -> list[dict]:
                "formulation": formulation, "separation_distance_um": dc["mean"] * MICRO,
                "separation_distance_cv_percent": dc["cv_percent"], "fluidity": c1["mean"],
                "fluidity_cv_percent": c1["cv_percent"], "rmse": next(iter(cal["rmse"].values())),
-               "iterations": cal["iterations"], "stopped_by": cal["stopped_by"]["criterion"]}
+               "iterations": cal["iterations"], "stopped_by": cal["stopped_by"]["criterion"],
+               "converged": cal.get("converged"),
+               "noise_std": next(iter(cal.get("noise", {}).values()), {}).get("std")}
         if formulation == "consistent":
             # stage 3 of the consistent law, (a/R)^2 = 8 C1 γ t / R, equals Frenkel's 3γt/(2ηR) for η = 3/(16 C1)
             row["equivalent_viscosity_Pa_s"] = 3.0 / (16.0 * c1["mean"])
@@ -225,6 +227,10 @@ def prediction_rows(c: Campaign) -> list[dict]:
             row = by_label.setdefault(curve["label"], {"curve": curve["label"], "radius_um": curve["radius_m"] * MICRO,
                                                        "points": curve["points"]})
             row[f"rmse_{formulation}"] = curve["rmse"]
+            # fraction of the curve's points inside the 90 % posterior-predictive band (with noise) and the
+            # 90 % credible band of the model curve (parameter uncertainty only)
+            row[f"inside_90_predictive_{formulation}"] = curve.get("inside_90_predictive")
+            row[f"inside_90_credible_{formulation}"] = curve.get("inside_90_credible")
     return list(by_label.values())
 
 
@@ -485,7 +491,8 @@ def build_report(root: str | Path) -> Path:
         ("fluidity", "C1 [1/(Pa s)]"), ("fluidity_cv_percent", "CV C1 [%]"), ("paper_fluidity", "paper C1"),
         ("fluidity_diff_percent", "ΔC1 [%]"), ("equivalent_viscosity_Pa_s", "3/(16 C1) [Pa s]"),
         ("rmse", "RMSE"), ("rmse_with_paper_parameters", "RMSE, paper values"), ("iterations", "iterations"),
-        ("stopped_by", "stopped by"), ("paper_separation_distance_cv_percent", "paper CV δc [%]"),
+        ("stopped_by", "stopped by"), ("converged", "converged"), ("noise_std", "noise std [a/R]"),
+        ("paper_separation_distance_cv_percent", "paper CV δc [%]"),
         ("paper_fluidity_cv_percent", "paper CV C1 [%]"), ("material", "material"), ("state", "state")],
         tables / "parameters", units_note=units)
     md_times = write_table(times, [
@@ -507,7 +514,11 @@ def build_report(root: str | Path) -> Path:
         ("consistent_equivalent_viscosity_Pa_s", "DEM 3/(16 C1) [Pa s]"), ("material", "material"),
         ("state", "state")], tables / "frenkel", units_note=units)
     md_preds = write_table(preds, [("curve", "curve"), ("radius_um", "R [µm]"), ("points", "points"),
-                                   ("rmse_consistent", "RMSE consistent"), ("rmse_reference", "RMSE reference")],
+                                   ("rmse_consistent", "RMSE consistent"), ("rmse_reference", "RMSE reference"),
+                                   ("inside_90_predictive_consistent", "in 90 % predictive band, consistent"),
+                                   ("inside_90_predictive_reference", "in 90 % predictive band, reference"),
+                                   ("inside_90_credible_consistent", "in 90 % credible band, consistent"),
+                                   ("inside_90_credible_reference", "in 90 % credible band, reference")],
                            tables / "prediction", units_note=units)
     figure_files = []
     for name in c.config_names:
@@ -561,7 +572,10 @@ def build_report(root: str | Path) -> Path:
     if preds:
         lines += ["## Predictive check: PA12 virgin curves from their radius alone\n",
                   "Calibrated on Exp91D only; every other measured PA12 virgin curve is predicted at the posterior "
-                  "mean with its own radius (RMSE over its t > 0 points).\n", md_preds]
+                  "mean with its own radius (RMSE over its t > 0 points), and the fraction of its points inside the "
+                  "90 % posterior-predictive band (parameter uncertainty plus the measurement noise estimated on "
+                  "Exp91D) and inside the 90 % credible band of the model curve (parameter uncertainty only).\n",
+                  md_preds]
     lines.append("## Figures\n")
     lines += [f"![{caption}](figures/{file})\n" for file, caption in figure_files]
     if timings:

@@ -17,12 +17,13 @@ import os
 import shutil
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
-from sinterflow.calibration import sampling, smc
+from sinterflow.calibration import posterior, sampling, smc
 from sinterflow.config import Config, DataSet, ParameterBox
 from sinterflow.engine.profile import Engine, find_engine
 from sinterflow.errors import ConfigError, EngineError
@@ -42,14 +43,24 @@ class Observations:
     times: tuple[np.ndarray, ...]       # per data set, the times used [s]
     values: tuple[np.ndarray, ...]      # per data set, a/R at those times
     t_end: float
+    errors: tuple[np.ndarray | None, ...] = ()   # per data set, a_over_R_err at those times, or None
 
     @property
     def observed(self) -> np.ndarray:
         return np.concatenate(self.values)
 
+    def noise_model(self) -> posterior.NoiseModel:
+        """The measurement-noise model: known per-point errors where a file has them, else unknown per file."""
+        slices, start = [], 0
+        for y in self.values:
+            slices.append(slice(start, start + len(y)))
+            start += len(y)
+        errors = self.errors or (None,) * len(self.values)
+        return posterior.NoiseModel(tuple(d.label for d in self.datasets), tuple(slices), tuple(errors))
+
     @classmethod
     def from_datasets(cls, datasets: tuple[DataSet, ...], skip_zero_time: bool) -> Observations:
-        times, values = [], []
+        times, values, errors = [], [], []
         for data in datasets:
             t = np.asarray(data.time_s)
             y = np.asarray(data.neck_ratio)
@@ -59,8 +70,10 @@ class Observations:
                                   fix="add measured points at t > 0.")
             times.append(t[keep])
             values.append(y[keep])
+            err = getattr(data, "neck_ratio_err", None)
+            errors.append(None if err is None else np.asarray(err, dtype=float)[keep])
         t_end = max(float(t[-1]) for t in times)
-        return cls(datasets, tuple(times), tuple(values), t_end)
+        return cls(datasets, tuple(times), tuple(values), t_end, tuple(errors))
 
 
 def interpolate_curves(curves: list[dict], observations: Observations) -> np.ndarray:
@@ -91,6 +104,13 @@ class Progress:
             self.stream.flush()
             self._last = time.monotonic()
 
+    def warn(self, text: str) -> None:
+        """A warning line, shown even when the progress display is off."""
+        if self.tty and self.enabled:
+            self.stream.write("\r\033[K")
+        self.stream.write(f"warning: {text}\n")
+        self.stream.flush()
+
 
 class Calibration:
     """GrainLearning-style iterative Bayesian calibration of δc and C1 on the LIGGGHTS engine."""
@@ -98,7 +118,9 @@ class Calibration:
     def __init__(self, config: Config, output_dir: str | Path, *, formulation: str | None = None,
                  executor=None, engine: Engine | None = None, resume: bool = False, chunk_size: int = 10,
                  progress: Progress | None = None, num_samples: int | None = None,
-                 max_iterations: int | None = None, restart_if_changed: bool = False):
+                 max_iterations: int | None = None, restart_if_changed: bool = False,
+                 forward_model: Callable | None = None, plots: bool = True,
+                 figure_formats: tuple[str, ...] = (), log_log: bool = False):
         if config.calibration is None:
             raise ConfigError("has no 'calibration' section.", path=config.path, field="calibration",
                               fix="add calibration: {data: [...], parameters: {...}} (see configs/pa12_virgin.yaml).")
@@ -125,7 +147,13 @@ class Calibration:
         self.observations = Observations.from_datasets(self.settings.data, self.settings.skip_zero_time)
         self.output_dir = Path(output_dir)
         self.executor = executor or LocalExecutor(1)
-        self.engine = engine or find_engine()
+        # the forward model: the real engine by default; a callable (calibration/forward.py) for checks
+        self.forward_model = forward_model
+        self.engine = engine or (forward_model if hasattr(forward_model, "hash") else find_engine())
+        self.plots = plots
+        self.figure_formats = tuple(figure_formats)
+        self.log_log = log_log
+        self.noise = self.observations.noise_model()
         self.resume = resume
         self.chunk_size = max(1, chunk_size)
         self.progress = progress or Progress()
@@ -247,6 +275,9 @@ class Calibration:
         done = n - len(pending)
         if not pending:
             return
+        if self.forward_model is not None:
+            self._run_forward_model(k, values, pending, sims)
+            return
         pairs = self._pair_dicts(values)
         jobs = getattr(self.executor, "jobs", 1)
         size = max(1, min(self.chunk_size, math.ceil(len(pending) / jobs)))
@@ -272,10 +303,27 @@ class Calibration:
             self.engine_runs += len(result["key"]) * len(self.settings.data)
             self.progress.update(self._status(k, done, n))
 
-    def _status(self, k: int, done: int, n: int, ess: float | None = None, sigma: float | None = None) -> str:
+    def _run_forward_model(self, k: int, values: np.ndarray, pending: list[int], sims: Path) -> None:
+        """Evaluate the callable forward model for the pending samples and store them like engine results."""
+        params = [dict(zip(self.names, map(float, values[i]))) for i in pending]
+        curves = self.forward_model(params, self.settings.data, self.t_end, self.config.output_interval)
+        for i, per_data in zip(pending, curves):
+            record = {"sample": i, "parameters": dict(zip(self.names, map(float, values[i]))),
+                      "units": {**PARAMETER_UNITS, "time_s": "s", "a_over_R": "1"},
+                      "curves": [{"dataset": d.label, "radius_m": d.radius, **c}
+                                 for d, c in zip(self.settings.data, per_data)]}
+            write_json(sims / f"sample_{i:04d}.json", record)
+        self.engine_runs += len(pending) * len(self.settings.data)
+
+    def _status(self, k: int, done: int, n: int, summary: dict | None = None) -> str:
         text = f"iteration {k + 1}/{self.settings.max_iterations}  samples {done}/{n}"
-        if ess is not None:
-            text += f"  ESS {ess:.3f}  sigma {sigma:.4g}"
+        if summary is not None:
+            search, conv = summary["search"], summary["convergence"]
+            text += (f"  search ESS {search['ess']:.2f} sigma {search['sigma']:.3g}  posterior ESS "
+                     f"{conv['ess']:.0f}/{conv['ess_needed']:.0f}  "
+                     + ("converged" if conv["converged"] else
+                        ("NOT converged (max_iterations reached)" if k + 1 >= self.settings.max_iterations
+                         else "not converged yet")))
         return text
 
     def _load_simulations(self, k: int, n: int) -> tuple[np.ndarray, list[list[dict]]]:
@@ -293,7 +341,46 @@ class Calibration:
 
     # ------------------------------------------------------------------ one iteration
 
-    def _iteration(self, k: int, sigma_max: float, previous_mean: np.ndarray | None) -> dict:
+    def _proposal(self, k: int, unit: np.ndarray, proposal: np.ndarray) -> posterior.Proposal:
+        """Iteration k's sampling density as a function (uniform, or iteration k−1's truncated mixture)."""
+        if k == 0:
+            return posterior.Proposal(num=len(unit))
+        mixture = sampling.GaussianMixture.from_dict(
+            json.loads((self._iter_dir(k - 1) / "mixture.json").read_text())["mixture"])
+        # the recorded densities are pdf / P(box); P(box) is the same constant for every sample
+        log_mass = float(np.mean(mixture.logpdf_unit(unit) - np.log(proposal)))
+        return posterior.Proposal(num=len(unit), mixture=mixture, log_mass=log_mass,
+                                  inside_box=self.settings.inside_box)
+
+    def _read_simulated(self, k: int) -> np.ndarray:
+        """simulated.csv of a finished iteration (exact: written with repr)."""
+        lines = [ln for ln in (self._iter_dir(k) / "simulated.csv").read_text().splitlines()
+                 if ln and not ln.startswith("#")]
+        return np.array([[float(x) for x in ln.split(",")[1:]] for ln in lines[1:]])
+
+    def _pool(self, k: int, current: np.ndarray | None = None) -> dict:
+        """Samples, unit coordinates, simulated values and proposals of iterations 0..k, read from disk."""
+        values, unit, simulated, proposals, index = [], [], [], [], []
+        for j in range(k + 1):
+            v, u, q, _ = self._samples(j)
+            values.append(v)
+            unit.append(u)
+            simulated.append(current if (j == k and current is not None) else self._read_simulated(j))
+            proposals.append(self._proposal(j, u, q))
+            index += [(j, i) for i in range(len(v))]
+        return {"values": np.vstack(values), "unit": np.vstack(unit), "simulated": np.vstack(simulated),
+                "proposals": proposals, "index": index}
+
+    def _posterior(self, pool: dict) -> tuple[dict, np.ndarray, np.ndarray, np.ndarray]:
+        """(summary, weights, log-likelihoods, SSR) of the noise-model posterior over the pooled samples."""
+        log_lik, ssr = posterior.log_likelihood(pool["simulated"], self.observations.observed, self.noise)
+        weights = posterior.importance_weights(log_lik, pool["unit"], pool["proposals"])
+        summary = posterior.describe(pool["values"], pool["unit"], weights, self.names, PARAMETER_UNITS)
+        summary["coordinates"] = posterior.coordinates_summary(pool["values"], weights, self.names, self.log_scale)
+        summary["noise"] = posterior.noise_levels(ssr, weights, self.noise)
+        return summary, weights, log_lik, ssr
+
+    def _iteration(self, k: int, sigma_max: float, previous: dict | None) -> dict:
         directory = self._iter_dir(k)
         marker = directory / "posterior.json"
         if marker.is_file():
@@ -302,8 +389,15 @@ class Calibration:
         self._run_samples(k, values)
         simulated, curves = self._load_simulations(k, len(values))
         observed = self.observations.observed
+        pool = self._pool(k, current=simulated)
+        result, _, _, ssr = self._posterior(pool)
+        # The search: GrainLearning's σ tuned to the ESS target, never below the σ at which the filter's
+        # Gaussian is the noise model's best fit (nor below sigma_tol); below it the samples would be drawn
+        # narrower than the posterior they are meant to cover.
+        floor, variances = posterior.search_noise_floor(ssr, observed, self.noise)
+        sigma_min = min(max(floor, self.settings.sigma_tol), sigma_max)
         sigma, weights, ess = smc.tune_sigma(simulated, observed, proposal, ess_target=self.settings.ess_target,
-                                             sigma_max=sigma_max, sigma_min=min(1e-8, sigma_max))
+                                             sigma_max=sigma_max, sigma_min=sigma_min, inverse_weights=variances)
         final = weights[:, -1]
         stats = smc.summarize(values, final)
         mixture = sampling.fit_mixture(unit, final, max_components=self.settings.max_components,
@@ -312,38 +406,45 @@ class Calibration:
         write_json(directory / "mixture.json", {"coordinates": "unit box (log10 where log_scale)",
                                                  "parameters": self.names, "mixture": mixture.to_dict()})
         self._write_tables(directory, values, simulated, weights)
-        change = None
-        if previous_mean is not None:
-            change = np.abs(stats["mean"] - previous_mean) / np.abs(previous_mean)
+        convergence = posterior.stability(None if previous is None else previous["posterior"], result, self.names,
+                                          self.settings.tol)
         summary = {
             "iteration": k,
-            "sigma": sigma,
-            "ess": ess,
             "num_samples": len(values),
             "proposal_used": used,
-            "parameters": {name: {"mean": float(stats["mean"][j]), "std": float(stats["std"][j]),
-                                  "cv_percent": float(stats["cv_percent"][j]),
-                                  "most_probable": float(stats["most_probable"][j]), "unit": PARAMETER_UNITS[name]}
-                           for j, name in enumerate(self.names)},
-            "most_probable_sample": stats["most_probable_index"],
-            "relative_change_of_mean": None if change is None else dict(zip(self.names, map(float, change))),
+            "search": {
+                "about": "the filter's search: weights at σ tuned to the ESS target; their spread places the next "
+                         "samples and is not the posterior's uncertainty",
+                "sigma": sigma, "sigma_floor": floor, "sigma_min_used": sigma_min, "ess": ess,
+                "equivalent_noise_std": float(np.sqrt(sigma * np.max(observed ** 2))),
+                "parameters": {name: {"mean": float(stats["mean"][j]), "std": float(stats["std"][j]),
+                                      "cv_percent": float(stats["cv_percent"][j]),
+                                      "most_probable": float(stats["most_probable"][j]),
+                                      "unit": PARAMETER_UNITS[name]} for j, name in enumerate(self.names)},
+                "most_probable_sample": stats["most_probable_index"]},
+            "posterior": result,
+            "convergence": convergence,
         }
-        try:
-            from sinterflow.plots import plot_ensemble, plot_parameter_space
+        if self.plots:
+            try:
+                from sinterflow.plots import plot_ensemble, plot_parameter_space
 
-            plot_parameter_space(values, final, self.names, self.lower, self.upper, self.log_scale,
-                                 directory / "parameters.png", title=f"iteration {k}: samples coloured by weight")
-            plot_ensemble(curves, final, self.observations, directory / "ensemble.png",
-                          title=f"iteration {k}: observed vs ensemble (σ = {sigma:.3g}, ESS = {ess:.2f})")
-        except Exception as exc:  # a plot must never lose a computed iteration
-            summary["plot_error"] = str(exc)
+                plot_parameter_space(values, final, self.names, self.lower, self.upper, self.log_scale,
+                                     directory / "parameters.png",
+                                     title=f"iteration {k}: samples coloured by the search weight")
+                plot_ensemble(curves, final, self.observations, directory / "ensemble.png",
+                              title=f"iteration {k}: observed vs ensemble, search weights "
+                                    f"(search σ = {sigma:.3g}, ESS = {ess:.2f})")
+            except Exception as exc:  # a plot must never lose a computed iteration
+                summary["plot_error"] = str(exc)
         write_json(marker, summary)
         return summary
 
     def _write_tables(self, directory: Path, values, simulated, weights) -> None:
         n = len(values)
         obs_t = np.concatenate(self.observations.times)
-        head = ["# sinterflow weights per observation step (posterior after each step; last column = posterior)",
+        head = ["# sinterflow search weights per observation step (the filter's weights at the search sigma after "
+                "each step; last column = the search's weights, not the reported posterior)",
                 "# units: dimensionless; step k is the observation at time_s[k] of the simulated.csv header",
                 ",".join(["sample", *[f"step_{j}" for j in range(weights.shape[1])]])]
         rows = [",".join([str(i), *[repr(float(w)) for w in weights[i]]]) for i in range(n)]
@@ -357,91 +458,184 @@ class Calibration:
     # ------------------------------------------------------------------ the loop
 
     def run(self) -> dict:
-        """Iterate until a stopping criterion holds; write calibration.json and the prediction."""
+        """Iterate until the posterior has converged (or max_iterations); write calibration.json and the prediction."""
         self._prepare()
         started = time.perf_counter()
         try:
             sigma = self.settings.sigma_start
-            previous_mean = None
+            previous = None
             stop = None
             summaries = []
             for k in range(self.settings.max_iterations):
-                summary = self._iteration(k, sigma, previous_mean)
+                summary = self._iteration(k, sigma, previous)
                 summaries.append(summary)
-                sigma = summary["sigma"]
-                mean = np.array([summary["parameters"][n]["mean"] for n in self.names])
-                self.progress.update(self._status(k, summary["num_samples"], summary["num_samples"],
-                                                  summary["ess"], sigma), final=True)
-                change = summary["relative_change_of_mean"]
-                if change is not None and max(change.values()) < self.settings.tol:
-                    stop = {"criterion": "tol", "detail": f"posterior means changed by less than "
-                            f"{self.settings.tol:g} (relative) between iterations {k - 1} and {k}"}
+                sigma = summary["search"]["sigma"]
+                self.progress.update(self._status(k, summary["num_samples"], summary["num_samples"], summary),
+                                     final=True)
+                if summary["convergence"]["converged"]:
+                    stop = {"criterion": "converged", "detail": summary["convergence"]["reason"]}
                     break
-                if sigma < self.settings.sigma_tol:
-                    stop = {"criterion": "sigma_tol", "detail": f"sigma {sigma:.3g} < sigma_tol "
-                            f"{self.settings.sigma_tol:g}"}
-                    break
-                previous_mean = mean
+                previous = summary
             if stop is None:
-                stop = {"criterion": "max_iterations", "detail": f"{self.settings.max_iterations} iterations run"}
-            result = self._finish(summaries, stop, time.perf_counter() - started)
-            return result
+                stop = {"criterion": "max_iterations",
+                        "detail": f"{self.settings.max_iterations} iterations run without convergence: "
+                                  + summaries[-1]["convergence"]["reason"]}
+            return self._finish(summaries, stop, time.perf_counter() - started)
         finally:
             self._release()
 
+    def _next_step(self, summaries: list[dict]) -> str:
+        """What to do about a calibration that did not converge."""
+        last = summaries[-1]
+        conv = last["convergence"]
+        advice = []
+        if conv["ess"] < conv["ess_needed"]:
+            gain = conv["ess"] / len(summaries)
+            if len(summaries) > 1:
+                gain = max(conv["ess"] - summaries[-2]["convergence"]["ess"], gain / 2)
+            more = max(1, math.ceil((conv["ess_needed"] - conv["ess"]) / max(gain, 1e-9)))
+            advice.append(f"run more iterations: --resume --max-iterations {len(summaries) + more} (about {more} "
+                          "more at the current gain in posterior ESS)")
+        else:
+            advice.append(f"run more iterations: --resume --max-iterations {len(summaries) + 3}")
+        weak = [n for n, p in last["posterior"]["parameters"].items() if not p["identifiability"]["identified"]]
+        if weak:
+            advice.append(f"{', '.join(weak)} fills much of its prior box: a narrower box (from independent "
+                          "knowledge) or more data where it acts will make the posterior converge faster")
+        return "; ".join(advice)
+
     def _finish(self, summaries: list[dict], stop: dict, wall: float) -> dict:
-        from sinterflow.simulate import simulate_many
+        from sinterflow.calibration import predict
 
         last = summaries[-1]
-        mean = {n: last["parameters"][n]["mean"] for n in self.names}
-        params = [self.config.pair(radius=d.radius, formulation=self.formulation, **mean) for d in self.settings.data]
-        pred_dir = self.output_dir / "prediction"
-        curves = simulate_many(params, t_end=self.t_end, output_interval=self.config.output_interval,
-                               run_dir=pred_dir, engine=self.engine, timeout_s=self.config.timeout_s)
-        self.engine_runs += len(curves)
-        rmse = {}
-        lines = ["# sinterflow posterior-mean prediction",
-                 "# units: time_s [s], a_over_R [1]; parameters: "
-                 + ", ".join(f"{n} = {mean[n]!r} {PARAMETER_UNITS[n]}" for n in self.names),
-                 "dataset,time_s,a_over_R" if len(curves) > 1 else "time_s,a_over_R"]
-        for data, curve, t, y in zip(self.settings.data, curves, self.observations.times, self.observations.values):
-            predicted = np.interp(t, curve.time_s, curve.neck_ratio)
-            rmse[data.label] = float(np.sqrt(np.mean((predicted - y) ** 2)))
-            for ti, yi in zip(curve.time_s, curve.neck_ratio):
-                lines.append((f"{data.label}," if len(curves) > 1 else "") + f"{ti:.10g},{yi:.10g}")
-        atomic_write(self.output_dir / "prediction.csv", "\n".join(lines) + "\n")
-        try:
-            from sinterflow.plots import plot_prediction
+        k = last["iteration"]
+        pool = self._pool(k)
+        result_posterior, weights, log_lik, ssr = self._posterior(pool)
+        self._write_posterior_table(pool, weights, log_lik, ssr)
+        mean = {n: result_posterior["parameters"][n]["mean"] for n in self.names}
+        if self.forward_model is None:
+            from sinterflow.simulate import simulate_many
 
-            plot_prediction(curves, self.settings.data, self.output_dir / "prediction.png", rmse=rmse,
-                            title=f"{self.config.material} {self.config.state}, {self.formulation} formulation")
-        except Exception as exc:  # pragma: no cover - plotting must not lose results
-            print(f"warning: prediction plot failed: {exc}", file=sys.stderr)
+            params = [self.config.pair(radius=d.radius, formulation=self.formulation, **mean)
+                      for d in self.settings.data]
+            engine_curves = simulate_many(params, t_end=self.t_end, output_interval=self.config.output_interval,
+                                          run_dir=self.output_dir / "prediction", engine=self.engine,
+                                          timeout_s=self.config.timeout_s)
+            mean_curves = [(np.asarray(c.time_s), np.asarray(c.neck_ratio)) for c in engine_curves]
+            times = {d.label: c.characteristic_times() for d, c in zip(self.settings.data, engine_curves)}
+        else:
+            out = self.forward_model([mean], self.settings.data, self.t_end, self.config.output_interval)[0]
+            mean_curves = [(np.asarray(c["time_s"]), np.asarray(c["a_over_R"])) for c in out]
+            times = None
+        self.engine_runs += len(mean_curves)
+        sample_curves = self._pooled_curves(pool)
+        bands = predict.calibration_bands(mean_curves, sample_curves, weights, ssr, self.noise,
+                                          self.observations, seed=self.settings.seed)
+        rmse = {}
+        for data, (tc, yc), t, y in zip(self.settings.data, mean_curves, self.observations.times,
+                                        self.observations.values):
+            rmse[data.label] = float(np.sqrt(np.mean((np.interp(t, tc, yc) - y) ** 2)))
+        coverage = predict.band_coverage(bands, self.observations)
+        predict.write_band_csv(self.output_dir / "prediction.csv", bands, [d.label for d in self.settings.data],
+                               title="sinterflow posterior prediction of the calibration data",
+                               parameters_line=", ".join(f"{n} = {mean[n]!r} {PARAMETER_UNITS[n]}"
+                                                         for n in self.names),
+                               noise_line=predict.noise_line(result_posterior["noise"]))
+        if self.plots:
+            self._final_plots(pool, weights, summaries, bands, rmse)
+        converged = stop["criterion"] == "converged"
         result = {
-            "units": {**PARAMETER_UNITS, "time": "s", "neck_ratio": "1"},
+            "units": {**PARAMETER_UNITS, "time": "s", "neck_ratio": "1", "noise_std": "1 (a/R)"},
             "material": self.config.material,
             "state": self.config.state,
             "formulation": self.formulation,
-            "parameters": last["parameters"],
+            "converged": converged,
+            "convergence": {"criterion": "posterior mean and std of every parameter (log10 where log_scale) "
+                                         "changed by at most tol · std in the last iteration, and posterior "
+                                         "ESS ≥ 1/tol²", "tol": self.settings.tol,
+                            "reason": stop["detail"], "checks": last["convergence"]},
+            "parameters": result_posterior["parameters"],
+            "correlation": result_posterior["correlation"],
+            "posterior": {"ess": result_posterior["ess"], "ess_fraction": result_posterior["ess_fraction"],
+                          "num_samples": result_posterior["num_samples"],
+                          "coordinates": result_posterior["coordinates"],
+                          "samples_file": "posterior.csv"},
+            "noise_model": self.noise.describe(),
+            "noise": result_posterior["noise"],
+            "identifiability": {n: p["identifiability"]["note"] for n, p in result_posterior["parameters"].items()
+                                if p["identifiability"]["note"]},
             "iterations": len(summaries),
             "stopped_by": stop,
-            "final_sigma": last["sigma"],
-            "final_ess": last["ess"],
+            "search": {"about": "the filter's σ is tuned to an ESS target to place samples; it is not the noise",
+                       "final_sigma": last["search"]["sigma"], "final_ess": last["search"]["ess"],
+                       "final_parameters": last["search"]["parameters"]},
             "rmse": rmse,
             "rmse_points": "measured points with t > 0" if self.settings.skip_zero_time else "all measured points",
-            "characteristic_times": {d.label: c.characteristic_times() for d, c in zip(self.settings.data, curves)},
+            "rmse_of": "the curve at the posterior mean parameters",
+            "band_coverage": coverage,
+            "characteristic_times": times,
             "engine_hash": self.engine.hash,
             "engine": self.engine.to_dict(),
             "engine_runs_this_session": self.engine_runs,
             "wall_time_this_session_s": wall,
-            "history": [{"iteration": s["iteration"], "sigma": s["sigma"], "ess": s["ess"],
-                         **{n: s["parameters"][n]["mean"] for n in self.names}} for s in summaries],
+            "history": [{"iteration": s["iteration"], "search_sigma": s["search"]["sigma"],
+                         "search_ess": s["search"]["ess"], "posterior_ess": s["posterior"]["ess"],
+                         **{n: {"mean": s["posterior"]["parameters"][n]["mean"],
+                                "std": s["posterior"]["parameters"][n]["std"],
+                                "search_mean": s["search"]["parameters"][n]["mean"],
+                                "search_std": s["search"]["parameters"][n]["std"]} for n in self.names}}
+                        for s in summaries],
             "config_file": str(self.config.path),
             "config": self.config.raw,
             "data": [{"label": d.label, "file": str(d.path), "radius_m": d.radius} for d in self.settings.data],
         }
+        if not converged:
+            result["next_step"] = self._next_step(summaries)
+            self.progress.warn(f"the calibration in {self.output_dir} did NOT converge "
+                               f"({stop['detail']}). Next step: {result['next_step']}.")
         write_json(self.output_dir / "calibration.json", result)
         return result
+
+    def _write_posterior_table(self, pool: dict, weights, log_lik, ssr) -> None:
+        """posterior.csv: every pooled sample with its posterior weight (the reported posterior)."""
+        labels = list(self.noise.labels)
+        head = ["# sinterflow posterior samples: every simulated sample of every iteration with its importance "
+                "weight against the pooled proposal (noise model: see calibration.json)",
+                "# units: " + ", ".join(f"{n} [{PARAMETER_UNITS[n]}]" for n in self.names)
+                + ", weight [-], log_likelihood [-] (up to a constant), ssr_* [1] (sum of squared a/R residuals)",
+                ",".join(["iteration", "sample", *self.names, "weight", "log_likelihood",
+                          *[f"ssr_{j}" for j in range(len(labels))]])]
+        rows = [",".join([str(j), str(i), *[repr(float(v)) for v in pool["values"][r]], repr(float(weights[r])),
+                          repr(float(log_lik[r])), *[repr(float(x)) for x in ssr[r]]])
+                for r, (j, i) in enumerate(pool["index"])]
+        atomic_write(self.output_dir / "posterior.csv", "\n".join(head + rows) + "\n")
+
+    def _pooled_curves(self, pool: dict) -> list[list[tuple[np.ndarray, np.ndarray]]]:
+        """Per pooled sample, per data set: its stored simulated curve (t [s], a/R)."""
+        out = []
+        for j, i in pool["index"]:
+            record = json.loads((self._iter_dir(j) / "simulations" / f"sample_{i:04d}.json").read_text())
+            out.append([(np.asarray(c["time_s"]), np.asarray(c["a_over_R"])) for c in record["curves"]])
+        return out
+
+    def _final_plots(self, pool: dict, weights, summaries, bands, rmse) -> None:
+        """corner.png, evolution.png, prediction.png (+ log-log), in PNG and the requested extra formats."""
+        from sinterflow import plots
+
+        title = f"{self.config.material} {self.config.state}, {self.formulation} formulation"
+        try:
+            plots.save_all(plots.corner_figure(pool["values"], weights, self.names, self.lower, self.upper,
+                                               self.log_scale, title=title),
+                           self.output_dir / "corner", self.figure_formats)
+            plots.save_all(plots.evolution_figure(summaries, self.names, title=title),
+                           self.output_dir / "evolution", self.figure_formats)
+            plots.save_all(plots.band_figure(bands, self.settings.data, rmse=rmse, title=title),
+                           self.output_dir / "prediction", self.figure_formats)
+            if self.log_log:
+                plots.save_all(plots.band_figure(bands, self.settings.data, rmse=rmse, title=title, log_log=True),
+                               self.output_dir / "prediction_loglog", self.figure_formats)
+        except Exception as exc:  # pragma: no cover - plotting must not lose results
+            self.progress.warn(f"a figure failed: {exc}")
 
 
 def _settings_dict(settings) -> dict:

@@ -222,10 +222,10 @@ def band_figure(bands: list[dict], datasets, *, rmse: dict, title: str = "", log
             ax.set_yscale("log")
             # guide slopes of the visco-elastic (t^1/7) and viscous (t^1/2) stages, through the mean curve
             tt = t[show]
-            for slope, frac, style in ((1 / 7, 0.15, "--"), (1 / 2, 0.6, "-.")):
+            for slope, frac, style in ((1 / 7, 0.0, "--"), (1 / 2, 0.45, "-.")):
                 t0 = tt[0] * (tt[-1] / tt[0]) ** frac
                 y0 = float(np.interp(t0, tt, band["mean_curve"][show]))
-                guide = np.array([t0 / 4, t0 * 4])
+                guide = np.array([t0, t0 * 6]) if frac == 0.0 else np.array([t0 / 3, t0 * 3])
                 ax.plot(guide, y0 * (guide / t0) ** slope, style, color="grey", lw=1.2,
                         label=f"slope {'1/7' if slope < 0.2 else '1/2'}")
             ax.set_ylim(max(0.05, float(np.nanmin(band["credible"][0][show])) * 0.8), 1.5)

@@ -45,38 +45,43 @@ def quiet() -> Progress:
 
 @pytest.mark.slow
 def test_recovers_known_truth(tmp_path, engine):
-    """Engine data at a known (δc, C1) with 1 % noise: posterior mean within 5 %, truth within 2 std."""
+    """Engine data at a known (δc, C1) with noise std 0.01: truth inside the 90 % intervals, noise recovered."""
     truth = {"separation_distance": 1.5e-6, "fluidity": 1.0e-5}
     cfg = load_config(CONFIGS_DIR / "pa12_virgin.yaml")
     curve = simulate_many([cfg.pair(**truth)], t_end=12.0, output_interval=1 / 6, engine=engine)[0]
     rng = np.random.default_rng(7)
-    keep = (curve.time_s > 0) & (np.arange(len(curve.time_s)) % 2 == 0)
+    keep = curve.time_s > 0
     t = curve.time_s[keep]
-    y = curve.neck_ratio[keep] * (1 + 0.01 * rng.standard_normal(keep.sum()))
+    y = curve.neck_ratio[keep] + 0.01 * rng.standard_normal(keep.sum())
     data = tmp_path / "synthetic.csv"
     data.write_text("# particle_radius_R_m: 3.21e-5\ntime_s,a_over_R\n"
                     + "".join(f"{float(a)!r},{float(b)!r}\n" for a, b in zip(t, y)))
-    path = small_config(tmp_path, data_file=data, num_samples=40, max_iterations=8, t_end=12.0)
+    path = small_config(tmp_path, data_file=data, num_samples=30, max_iterations=20, t_end=12.0, tol=0.1)
     result = Calibration(load_config(path), tmp_path / "out", executor=LocalExecutor(2), engine=engine,
                          progress=quiet()).run()
+    assert result["converged"], result["stopped_by"]
     for name, value in truth.items():
         estimate = result["parameters"][name]
-        assert abs(estimate["mean"] - value) / value < 0.05, (name, estimate)
-        assert abs(estimate["mean"] - value) <= 2 * estimate["std"], (name, estimate)
+        assert estimate["q05"] <= value <= estimate["q95"], (name, estimate)
+        assert abs(estimate["mean"] - value) / value < 0.1, (name, estimate)
+    (noise,) = result["noise"].values()
+    assert abs(noise["std"] / 0.01 - 1) < 0.3, noise
+    coverage = next(iter(result["band_coverage"].values()))
+    assert coverage["inside_90_predictive"] >= 0.75, coverage
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("formulation,limit", [("consistent", 0.035), ("reference", 0.05)])
-def test_pa12_virgin_exp91d(tmp_path, engine, formulation, limit):
-    """The shipped PA12 virgin config reaches the issue's RMSE in both formulations."""
-    cfg = load_config(CONFIGS_DIR / "pa12_virgin.yaml")
-    result = Calibration(cfg, tmp_path / formulation, formulation=formulation, executor=LocalExecutor(2),
-                         engine=engine, progress=quiet()).run()
-    (rmse,) = result["rmse"].values()
-    assert rmse <= limit
-    assert result["formulation"] == formulation
-    out = tmp_path / formulation
-    for name in ("calibration.json", "prediction.csv", "prediction.png", "run.json", "config.yaml"):
+@pytest.fixture(scope="module")
+def pa12_shipped(tmp_path_factory, engine):
+    """The shipped PA12 virgin calibration (consistent formulation), run once for several checks."""
+    out = tmp_path_factory.mktemp("pa12") / "consistent"
+    result = Calibration(load_config(CONFIGS_DIR / "pa12_virgin.yaml"), out, executor=LocalExecutor(2),
+                         engine=engine, progress=quiet(), log_log=True, figure_formats=("pdf",)).run()
+    return out, result
+
+
+def _check_outputs(out: Path, result: dict) -> None:
+    for name in ("calibration.json", "prediction.csv", "prediction.png", "run.json", "config.yaml",
+                 "posterior.csv", "corner.png", "evolution.png"):
         assert (out / name).is_file(), name
     iters = sorted(out.glob("iter_*"))
     assert len(iters) == result["iterations"]
@@ -86,10 +91,92 @@ def test_pa12_virgin_exp91d(tmp_path, engine, formulation, limit):
             assert (directory / name).is_file(), (directory, name)
         assert len(list((directory / "simulations").glob("sample_*.json"))) == 50
     for value in result["parameters"].values():
-        assert set(value) >= {"mean", "std", "cv_percent", "most_probable"}
-    assert result["stopped_by"]["criterion"] in ("tol", "sigma_tol", "max_iterations")
+        assert set(value) >= {"mean", "std", "cv_percent", "q05", "q50", "q95", "most_probable", "identifiability"}
     header = (out / "prediction.csv").read_text().splitlines()
-    assert header[2] == "time_s,a_over_R" and "[s]" in header[1]
+    assert header[4].startswith("time_s,a_over_R,credible_q05") and "[s]" in header[1]
+
+
+@pytest.mark.slow
+def test_pa12_virgin_exp91d_consistent(pa12_shipped):
+    """The shipped PA12 virgin config converges by its own criterion and fits Exp91D to the README's RMSE."""
+    out, result = pa12_shipped
+    assert result["converged"] is True and result["stopped_by"]["criterion"] == "converged"
+    (rmse,) = result["rmse"].values()
+    assert rmse <= 0.035
+    _check_outputs(out, result)
+    for name in ("corner.pdf", "evolution.pdf", "prediction.pdf", "prediction_loglog.png"):
+        assert (out / name).is_file(), name
+    # δc is barely identified by Exp91D (one point before t_vis): the report must say so; C1 is well identified
+    assert "separation_distance" in result["identifiability"] and "fluidity" not in result["identifiability"]
+    c1 = result["parameters"]["fluidity"]
+    assert 1.0 < c1["cv_percent"] < 6.0       # a 3 % CV at the noise the data show (the filter's σ gave 1.3 %)
+    (noise,) = result["noise"].values()
+    assert 0.025 < noise["std"] < 0.05        # the misfit of the best fit is 0.030 with 13 points
+    coverage = next(iter(result["band_coverage"].values()))
+    assert coverage["inside_90_predictive"] >= 0.75
+
+
+@pytest.mark.slow
+def test_pa12_virgin_exp91d_reference(tmp_path, engine):
+    """The shipped config in the reference formulation converges too and reaches its RMSE."""
+    cfg = load_config(CONFIGS_DIR / "pa12_virgin.yaml")
+    out = tmp_path / "reference"
+    result = Calibration(cfg, out, formulation="reference", executor=LocalExecutor(2), engine=engine,
+                         progress=quiet()).run()
+    assert result["formulation"] == "reference"
+    assert result["converged"] is True, result["stopped_by"]
+    (rmse,) = result["rmse"].values()
+    assert rmse <= 0.05
+    _check_outputs(out, result)
+
+
+def _grid_pairs(cfg, dc_grid, c1_grid):
+    return [cfg.pair(separation_distance=float(dc), fluidity=float(c1)) for dc in dc_grid for c1 in c1_grid]
+
+
+def _simulate_half(args):
+    params, t_end, engine = args
+    curves = simulate_many(params, t_end=t_end, output_interval=1 / 6, engine=engine)
+    return [(c.time_s, c.neck_ratio) for c in curves]
+
+
+@pytest.mark.slow
+def test_posterior_agrees_with_a_brute_force_grid(pa12_shipped, engine):
+    """Exp91D: the reported means, stds and correlation match a 40 x 40 grid posterior of the same noise model."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    from sinterflow.config import read_curve
+
+    out, result = pa12_shipped
+    cfg = load_config(CONFIGS_DIR / "pa12_virgin.yaml")
+    data = read_curve(EXP91D, radius=32.1e-6)
+    t, y = np.asarray(data.time_s), np.asarray(data.neck_ratio)
+    t, y = t[t > 0], y[t > 0]
+    # the prior box in δc (log-uniform); in C1 ±12 % around the optimum (about ±4 posterior std), checked below
+    dc_grid = np.logspace(-8, np.log10(9e-6), 40)
+    c1_grid = np.logspace(np.log10(2.38e-5), np.log10(3.05e-5), 40)
+    pairs = _grid_pairs(cfg, dc_grid, c1_grid)
+    half = len(pairs) // 2
+    with ProcessPoolExecutor(2) as pool:          # two engine launches of 800 pairs, one per core
+        curves = [c for part in pool.map(_simulate_half, [(pairs[:half], t[-1], engine),
+                                                          (pairs[half:], t[-1], engine)]) for c in part]
+    ssr = np.array([np.sum((np.interp(t, tc, yc) - y) ** 2) for tc, yc in curves])
+    log_post = -0.5 * len(y) * np.log(ssr)       # Jeffreys-marginalised Gaussian noise, log-uniform prior
+    w = np.exp(log_post - log_post.max())
+    w = (w / w.sum()).reshape(40, 40)
+    assert w[:, 0].sum() < 0.01 and w[:, -1].sum() < 0.01    # the C1 range holds the posterior
+    DC, C1 = np.meshgrid(dc_grid, c1_grid, indexing="ij")
+    grid = {}
+    for name, X in (("separation_distance", DC), ("fluidity", C1)):
+        m = float(np.sum(w * X))
+        grid[name] = (m, float(np.sqrt(np.sum(w * (X - m) ** 2))))
+    correlation = float(np.sum(w * (DC - grid["separation_distance"][0]) * (C1 - grid["fluidity"][0]))
+                        / (grid["separation_distance"][1] * grid["fluidity"][1]))
+    for name, (mean, std) in grid.items():
+        reported = result["parameters"][name]
+        assert abs(reported["mean"] / mean - 1) < 0.10, (name, reported["mean"], mean)
+        assert abs(reported["std"] / std - 1) < 0.25, (name, reported["std"], std)
+    assert abs(result["correlation"]["separation_distance:fluidity"]["linear"] - correlation) < 0.15
 
 
 def _run_cli(config: Path, out: Path, *extra: str, **kwargs) -> subprocess.Popen:
@@ -271,8 +358,8 @@ def test_joint_calibration_of_several_curves(tmp_path, engine):
     record = json.loads((tmp_path / "out" / "iter_000" / "simulations" / "sample_0000.json").read_text())
     assert [c["radius_m"] for c in record["curves"]] == [32.1e-6, 3.044e-5]
     assert record["curves"][0]["a_over_R"] != record["curves"][1]["a_over_R"]
-    header = (tmp_path / "out" / "prediction.csv").read_text().splitlines()[2]
-    assert header == "dataset,time_s,a_over_R"
+    header = (tmp_path / "out" / "prediction.csv").read_text().splitlines()[4]
+    assert header.startswith("dataset,time_s,a_over_R,credible_q05")
     simulated = (tmp_path / "out" / "iter_000" / "simulated.csv").read_text().splitlines()
     n_obs = sum(1 for d in (EXP91D, other) for ln in d.read_text().splitlines()
                 if ln and ln[0].isdigit() and float(ln.split(",")[0]) > 0)

@@ -1,6 +1,7 @@
 """Tests of the Bayesian filter: sampling, SMC weights, σ tuning and the spec §5 reference problems."""
 
 import json
+import os
 
 import numpy as np
 import pytest
@@ -322,3 +323,250 @@ def test_progress_display_terminal_and_log_lines():
     lines = log.getvalue().splitlines()
     assert lines == ["iteration 1/3  samples 10/50", "iteration 1/3  samples 50/50  ESS 0.300  sigma 0.1"]
     assert "\r" not in log.getvalue()
+
+
+# ------------------------------------------------------------------ the reported posterior (posterior.py)
+
+from sinterflow.calibration import posterior as post  # noqa: E402
+
+
+def _noise(errors=(None,), sizes=(2,), labels=None) -> post.NoiseModel:
+    slices, start = [], 0
+    for n in sizes:
+        slices.append(slice(start, start + n))
+        start += n
+    return post.NoiseModel(tuple(labels or [f"d{j}" for j in range(len(sizes))]), tuple(slices),
+                           tuple(None if e is None else np.asarray(e, dtype=float) for e in errors))
+
+
+def test_jeffreys_and_known_noise_likelihood_by_hand():
+    # curve 0 (unknown noise, n = 2): residuals (1, 1) and (2, 0) -> SSR 2 and 4 -> log L = -log 2, -log 4
+    # curve 1 (known errors 0.5, 1): residuals (1, 1) and (0, 2) -> -0.5 (4 + 1) and -0.5 (0 + 4)
+    observed = np.array([0.0, 0.0, 0.0, 0.0])
+    simulated = np.array([[1.0, 1.0, 1.0, 1.0], [2.0, 0.0, 0.0, 2.0]])
+    noise = _noise(errors=(None, [0.5, 1.0]), sizes=(2, 2))
+    log_lik, ssr = post.log_likelihood(simulated, observed, noise)
+    np.testing.assert_allclose(ssr, [[2.0, 2.0], [4.0, 4.0]], rtol=1e-15)
+    np.testing.assert_allclose(log_lik, [-np.log(2.0) - 2.5, -np.log(4.0) - 2.0], rtol=1e-14)
+
+
+def test_pooled_importance_weights_by_hand():
+    # iteration 0: 2 uniform samples (q0 = 1); iteration 1: 2 samples from a mixture truncated to the box
+    mixture = GaussianMixture(weights=np.array([1.0]), means=np.array([[0.5, 0.5]]),
+                              covariances=np.array([0.01 * np.eye(2)]))
+    unit = np.array([[0.2, 0.3], [0.8, 0.6], [0.5, 0.5], [0.55, 0.45]])
+    proposals = [post.Proposal(num=2), post.Proposal(num=2, mixture=mixture, log_mass=np.log(0.9))]
+    q1 = mixture.pdf_unit(unit) / 0.9
+    q_bar = 0.5 * 1.0 + 0.5 * q1
+    np.testing.assert_allclose(np.exp(post.pooled_log_proposal(unit, proposals)), q_bar, rtol=1e-13)
+    log_lik = np.log(np.array([1.0, 2.0, 3.0, 4.0]))
+    expected = np.array([1.0, 2.0, 3.0, 4.0]) / q_bar
+    np.testing.assert_allclose(post.importance_weights(log_lik, unit, proposals), expected / expected.sum(),
+                               rtol=1e-13)
+    # a point outside the prior box has no weight, even from an untruncated proposal
+    outside = np.vstack([unit, [[1.2, 0.5]]])
+    free = [post.Proposal(num=2), post.Proposal(num=3, mixture=mixture, inside_box=False)]
+    weights = post.importance_weights(np.zeros(5), outside, free)
+    assert weights[-1] == 0.0 and weights.sum() == pytest.approx(1.0, abs=1e-14)
+    # Kish ESS: (Σw)²/Σw²
+    assert post.kish_ess(np.array([4, 4, 1]) / 9) == pytest.approx(81 / 33, rel=1e-14)
+
+
+def test_weighted_quantiles_by_hand():
+    # equal weights: the weighted CDF at the sorted values is 1/8, 3/8, 5/8, 7/8
+    values = np.array([4.0, 1.0, 3.0, 2.0])
+    np.testing.assert_allclose(post.weighted_quantiles(values, np.full(4, 0.25), [0.125, 0.5, 0.875]),
+                               [1.0, 2.5, 4.0], rtol=1e-15)
+    # weights (0.5, 0.5, 0, 0) on (1, 2, 3, 4): the mass sits on 1 and 2 only
+    q = post.weighted_quantiles(np.array([1.0, 2.0, 3.0, 4.0]), np.array([0.5, 0.5, 0.0, 0.0]), [0.25, 0.75])
+    np.testing.assert_allclose(q, [1.0, 2.0], rtol=1e-15)
+
+
+def test_search_floor_makes_the_filter_gaussian_the_noise_model():
+    """At the floor σ with its inverse weights, the filter's step variances are the noise variances."""
+    observed = np.array([0.2, 0.5, 0.9, 1.1, 1.2])
+    noise = _noise(errors=(None, [0.02, 0.05]), sizes=(3, 2))
+    ssr = np.array([[0.03, 7.0], [0.012, 9.0], [0.05, 1.0]])
+    sigma, variances = post.search_noise_floor(ssr, observed, noise)
+    np.testing.assert_allclose(variances, [0.004, 0.004, 0.004, 0.0004, 0.0025], rtol=1e-14)
+    from sinterflow.calibration.smc import step_variances
+
+    np.testing.assert_allclose(step_variances(observed, sigma, variances), variances, rtol=1e-13)
+
+
+def _summary(mean_dc, std_dc, ess):
+    return {"ess": ess, "coordinates": {"separation_distance": {"mean": mean_dc, "std": std_dc},
+                                        "fluidity": {"mean": -4.5, "std": 0.01}}}
+
+
+def test_convergence_criterion():
+    names = ["separation_distance", "fluidity"]
+    stable = post.stability(_summary(-7.0, 0.5, 300), _summary(-7.02, 0.51, 420), names, tol=0.05)
+    assert stable["converged"] and stable["ess_needed"] == pytest.approx(400)
+    moved = post.stability(_summary(-7.0, 0.5, 300), _summary(-7.1, 0.5, 420), names, tol=0.05)
+    assert not moved["converged"] and "mean of separation_distance moved by 0.2 std" in moved["reason"]
+    few = post.stability(_summary(-7.0, 0.5, 300), _summary(-7.0, 0.5, 399), names, tol=0.05)
+    assert not few["converged"] and "ESS 399 < 400" in few["reason"]
+    assert not post.stability(None, _summary(-7.0, 0.5, 1e4), names, tol=0.05)["converged"]
+
+
+def test_identifiability_note_for_a_posterior_that_fills_its_box():
+    rng = np.random.default_rng(2)
+    unit = np.column_stack([rng.uniform(size=2000), rng.normal(0.5, 0.02, size=2000)])
+    values = to_box(unit, [1e-8, 1e-7], [1e-5, 1e-3], [True, True])
+    weights = np.full(2000, 1 / 2000)
+    summary = post.describe(values, unit, weights, ["separation_distance", "fluidity"], {})
+    dc, c1 = summary["parameters"]["separation_distance"], summary["parameters"]["fluidity"]
+    assert not dc["identifiability"]["identified"] and "spans 90 % of the prior box" in dc["identifiability"]["note"]
+    assert c1["identifiability"]["identified"] and c1["identifiability"]["note"] is None
+    assert dc["q05"] < dc["q50"] < dc["q95"]
+    assert summary["ess"] == pytest.approx(2000)
+    assert abs(summary["correlation"]["separation_distance:fluidity"]["log10"]) < 0.1
+
+
+# ------------------------------------------------------------------ the real loop on the analytic law
+
+def _synthetic_config(directory, truth: dict, *, noise_std: float, data_seed: int, points: int = 50,
+                      errors: bool = False, **calibration):
+    """A PA12 config whose one data file holds the analytic law at truth plus Gaussian noise of noise_std."""
+    import yaml
+
+    from sinterflow.calibration.forward import AnalyticForwardModel
+    from sinterflow.config import load_config
+    from sinterflow.paths import CONFIGS_DIR
+
+    directory.mkdir(parents=True, exist_ok=True)
+    raw = yaml.safe_load((CONFIGS_DIR / "pa12_virgin.yaml").read_text())
+    model = AnalyticForwardModel(load_config(CONFIGS_DIR / "pa12_virgin.yaml"))
+    t = np.linspace(0.3, 15.0, points)
+    rng = np.random.default_rng(data_seed)
+    y = model.curve(t, 32.1e-6, truth["separation_distance"], truth["fluidity"]) + noise_std * rng.standard_normal(
+        points)
+    data = directory / "synthetic.csv"
+    header = "time_s,a_over_R,a_over_R_err\n" if errors else "time_s,a_over_R\n"
+    data.write_text("# particle_radius_R_m: 3.21e-5\n" + header + "".join(
+        f"{float(a)!r},{max(float(b), 0.0)!r}" + (f",{noise_std!r}" if errors else "") + "\n" for a, b in zip(t, y)))
+    raw["t_end"] = 15.0
+    raw["calibration"]["data"] = [{"file": str(data), "radius": 32.1e-6}]
+    raw["calibration"].update(calibration)
+    path = directory / "config.yaml"
+    path.write_text(yaml.safe_dump(raw, sort_keys=False))
+    return load_config(path)
+
+
+def _scratch(tmp_path):
+    """A memory-backed scratch directory when there is one: the loop fsyncs every sample file."""
+    import tempfile
+    from pathlib import Path
+
+    shm = Path("/dev/shm")
+    if shm.is_dir() and os.access(shm, os.W_OK):
+        return Path(tempfile.mkdtemp(prefix="sinterflow-test-", dir=shm))
+    return tmp_path
+
+
+def _calibrate_analytic(cfg, out, **kwargs):
+    from sinterflow.calibration.forward import AnalyticForwardModel
+    from sinterflow.calibration.loop import Calibration, Progress
+
+    return Calibration(cfg, out, forward_model=AnalyticForwardModel(cfg), plots=False,
+                       progress=kwargs.pop("progress", Progress(enabled=False)), **kwargs).run()
+
+
+TRUTH = {"separation_distance": 1.5e-6, "fluidity": 1.0e-5}
+
+
+@pytest.mark.slow
+def test_credible_intervals_cover_the_truth(tmp_path):
+    """24 synthetic data sets, noise std 0.02: the 90 % intervals hold the truth in 75-100 % of them."""
+    import shutil
+
+    scratch = _scratch(tmp_path)
+    inside = {name: 0 for name in TRUTH}
+    count = 24
+    try:
+        for seed in range(count):
+            cfg = _synthetic_config(scratch / f"set{seed}", TRUTH, noise_std=0.02, data_seed=seed, num_samples=30,
+                                    tol=0.1, max_iterations=30, seed=seed)
+            result = _calibrate_analytic(cfg, scratch / f"out{seed}")
+            assert result["converged"], result["stopped_by"]
+            for name, value in TRUTH.items():
+                p = result["parameters"][name]
+                inside[name] += p["q05"] <= value <= p["q95"]
+            (noise,) = result["noise"].values()
+            assert noise["kind"] == "unknown (marginalised)"
+            assert abs(noise["std"] / 0.02 - 1) < 0.3, (seed, noise)
+            shutil.rmtree(scratch / f"out{seed}")
+    finally:
+        if scratch != tmp_path:
+            shutil.rmtree(scratch, ignore_errors=True)
+    for name, hits in inside.items():
+        assert 0.75 * count <= hits <= count, (name, hits)
+
+
+def test_too_short_run_reports_not_converged_and_warns(tmp_path):
+    """Two iterations cannot meet the criterion: converged false, the reason, a warning with the next step."""
+    import io
+
+    from sinterflow.calibration.loop import Progress
+
+    cfg = _synthetic_config(tmp_path / "data", TRUTH, noise_std=0.02, data_seed=0, num_samples=20, tol=0.1,
+                            max_iterations=2)
+    stream = io.StringIO()
+    result = _calibrate_analytic(cfg, tmp_path / "out", progress=Progress(stream=stream, enabled=False))
+    assert result["converged"] is False
+    assert result["stopped_by"]["criterion"] == "max_iterations"
+    assert "ESS" in result["convergence"]["reason"]
+    assert "--max-iterations" in result["next_step"]
+    text = stream.getvalue()
+    assert "did NOT converge" in text and "Next step" in text
+    saved = json.loads((tmp_path / "out" / "calibration.json").read_text())
+    assert saved["converged"] is False and saved["next_step"] == result["next_step"]
+    for name in TRUTH:
+        assert {"mean", "std", "q05", "q50", "q95", "identifiability"} <= set(saved["parameters"][name])
+    assert set(saved["correlation"]) == {"separation_distance:fluidity"}
+    assert saved["posterior"]["ess"] >= 1
+    assert saved["search"]["final_sigma"] > 0
+    lines = (tmp_path / "out" / "prediction.csv").read_text().splitlines()
+    assert lines[4].split(",") == ["time_s", "a_over_R", "credible_q05", "credible_q50", "credible_q95",
+                                   "predictive_q05", "predictive_q50", "predictive_q95"]
+    rows = np.array([[float(x) for x in ln.split(",")] for ln in lines[5:]])
+    assert np.all(rows[:, 5] <= rows[:, 2] + 1e-12) and np.all(rows[:, 4] <= rows[:, 7] + 1e-12)
+
+
+def test_error_column_gives_a_known_noise_model(tmp_path):
+    """a_over_R_err in the data file: the likelihood uses it, and the reported noise is that error."""
+    cfg = _synthetic_config(tmp_path / "data", TRUTH, noise_std=0.02, data_seed=3, errors=True, num_samples=20,
+                            tol=0.1, max_iterations=3)
+    assert cfg.calibration.data[0].neck_ratio_err == (0.02,) * 50
+    result = _calibrate_analytic(cfg, tmp_path / "out")
+    (noise,) = result["noise"].values()
+    assert noise == {"kind": "known", "std": pytest.approx(0.02, rel=1e-12), "unit": "1 (a/R)"}
+    assert result["noise_model"]["per_dataset"][0]["kind"] == "known"
+
+
+def test_error_column_must_be_positive(tmp_path):
+    from sinterflow.config import read_curve
+    from sinterflow.errors import ConfigError
+
+    path = tmp_path / "bad.csv"
+    path.write_text("# particle_radius_R_m: 3e-5\ntime_s,a_over_R,a_over_R_err\n0.5,0.3,0.01\n1.0,0.4,0\n")
+    with pytest.raises(ConfigError) as info:
+        read_curve(path)
+    text = str(info.value)
+    assert "a_over_R_err" in text and "line 4" in text and "not positive" in text
+
+
+@pytest.mark.parametrize("content", ["", "{\"parameters\": {", "[1, 2]"])
+def test_predict_refuses_an_empty_or_corrupt_calibration(tmp_path, run_cli, content):
+    """`sinterflow predict` on a broken calibration.json: the one-paragraph error, before any engine run."""
+    from .conftest import EXP91D
+
+    cal = tmp_path / "cal"
+    cal.mkdir()
+    (cal / "calibration.json").write_text(content)
+    result = run_cli("predict", cal, EXP91D, "--output", tmp_path / "out")
+    assert result.returncode != 0
+    assert "calibration.json" in result.stderr and "Fix:" in result.stderr and "Traceback" not in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "out").exists()

@@ -49,7 +49,7 @@ def test_reduced_campaign(tmp_path):
                        "separation_distance_cv_percent", "paper_separation_distance_um",
                        "separation_distance_diff_percent", "fluidity", "fluidity_cv_percent", "paper_fluidity",
                        "fluidity_diff_percent", "equivalent_viscosity_Pa_s", "rmse", "rmse_with_paper_parameters",
-                       "iterations", "stopped_by", "paper_separation_distance_cv_percent",
+                       "iterations", "stopped_by", "converged", "noise_std", "paper_separation_distance_cv_percent",
                        "paper_fluidity_cv_percent", "material", "state"],
         "times": ["source", "formulation", "radius_um", "t_vis_s", "paper_t_vis_s", "t_vis_diff_percent",
                   "neck_ratio_at_t_vis", "paper_neck_ratio_at_t_vis", "t_neck_ratio_1_s", "paper_t_neck_ratio_1_s",
@@ -60,7 +60,9 @@ def test_reduced_campaign(tmp_path):
                     "eta_modified_maxov_Pa_s", "paper_viscosity_Pa_s", "eta_modified_ls_diff_percent",
                     "eta_modified_printed_ls_diff_percent", "consistent_equivalent_viscosity_Pa_s", "material",
                     "state"],
-        "prediction": ["curve", "radius_um", "points", "rmse_consistent", "rmse_reference"],
+        "prediction": ["curve", "radius_um", "points", "rmse_consistent", "rmse_reference",
+                       "inside_90_predictive_consistent", "inside_90_predictive_reference",
+                       "inside_90_credible_consistent", "inside_90_credible_reference"],
     }
     for stem, expected in expected_columns.items():
         assert columns(paper / "tables" / f"{stem}.csv") == expected, stem
@@ -82,6 +84,7 @@ def test_reduced_campaign(tmp_path):
     assert float(reference["paper_fluidity"]) == 2.42  # Table 4, from data/materials.yaml
     prediction = json.loads((paper / "predict/pa12_virgin-consistent/prediction.json").read_text())
     assert len(prediction["curves"]) == 6 and all(c["rmse"] > 0 for c in prediction["curves"])
+    assert all(0.0 <= c["inside_90_predictive"] <= 1.0 for c in prediction["curves"])
     report = (paper / "report.md").read_text()
     for text in ("PA12 virgin", "PA12 second aged", "Characteristic times", "Frenkel", "Predictive check",
                  "figures/fig17_stress_vs_rate.png"):

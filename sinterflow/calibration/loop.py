@@ -33,6 +33,10 @@ from sinterflow.fileio import write_json
 
 SCHEMA = 1
 PARAMETER_UNITS = {"separation_distance": "m", "fluidity": "1/(Pa s)"}
+# The search's σ stays at or above this multiple of the noise model's σ, so that the last proposals are
+# about sqrt(2) wider than the posterior (measured on the analytic law: the 90 % intervals then cover the
+# truth at the nominal rate; at 1 they covered C1 in 79 % of 24 synthetic sets).
+SEARCH_WIDENING = 2.0
 
 
 @dataclass(frozen=True)
@@ -391,10 +395,11 @@ class Calibration:
         observed = self.observations.observed
         pool = self._pool(k, current=simulated)
         result, _, _, ssr = self._posterior(pool)
-        # The search: GrainLearning's σ tuned to the ESS target, never below the σ at which the filter's
-        # Gaussian is the noise model's best fit (nor below sigma_tol); below it the samples would be drawn
-        # narrower than the posterior they are meant to cover.
+        # The search: GrainLearning's σ tuned to the ESS target, never below SEARCH_WIDENING times the σ at
+        # which the filter's Gaussian is the noise model's best fit (nor below sigma_tol): narrower, the
+        # samples would miss the tails of the posterior they are meant to cover (defensive sampling).
         floor, variances = posterior.search_noise_floor(ssr, observed, self.noise)
+        floor *= SEARCH_WIDENING
         sigma_min = min(max(floor, self.settings.sigma_tol), sigma_max)
         sigma, weights, ess = smc.tune_sigma(simulated, observed, proposal, ess_target=self.settings.ess_target,
                                              sigma_max=sigma_max, sigma_min=sigma_min, inverse_weights=variances)

@@ -200,10 +200,11 @@ def describe(values: np.ndarray, unit: np.ndarray, weights: np.ndarray, names: S
     correlation = {}
     for a in range(len(names)):
         for b in range(a + 1, len(names)):
-            linear = cov[a, b] / (std[a] * std[b])
             lc = weights @ ((log_values[:, a] - log_mean[a]) * (log_values[:, b] - log_mean[b]))
-            correlation[f"{names[a]}:{names[b]}"] = {"linear": float(linear),
-                                                      "log10": float(lc / (log_std[a] * log_std[b]))}
+            # None when a marginal has no spread (a posterior on one sample: far from converged)
+            correlation[f"{names[a]}:{names[b]}"] = {
+                "linear": float(cov[a, b] / (std[a] * std[b])) if std[a] * std[b] > 0 else None,
+                "log10": float(lc / (log_std[a] * log_std[b])) if log_std[a] * log_std[b] > 0 else None}
     ess = kish_ess(weights)
     return {"parameters": parameters, "correlation": correlation, "ess": ess, "ess_fraction": ess / len(weights),
             "num_samples": int(len(weights)), "most_probable_index": best}

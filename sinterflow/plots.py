@@ -174,19 +174,32 @@ def corner_figure(values, weights, names, lower, upper, log_scale, *, title: str
     return fig
 
 
-def evolution_figure(summaries: list[dict], names, *, title: str = ""):
-    """Posterior mean ± std and the search's mean ± std of every parameter over the iterations."""
+def evolution_figure(summaries: list[dict], names, log_scale=None, *, title: str = ""):
+    """Per iteration: the posterior's median and 90 % interval, and the search's mean ± std, of every parameter."""
+    log_scale = log_scale or [False] * len(names)
     fig, axes = plt.subplots(1, len(names) + 1, figsize=(4.2 * (len(names) + 1), 3.8), dpi=120, squeeze=False)
     k = np.array([s["iteration"] for s in summaries])
-    for ax, name in zip(axes[0], names):
-        for key, label, colour, shift in (("posterior", "posterior (noise model)", "C0", -0.08),
-                                          ("search", "search (filter σ)", "C1", 0.08)):
-            mean = np.array([s[key]["parameters"][name]["mean"] for s in summaries])
-            std = np.array([s[key]["parameters"][name]["std"] for s in summaries])
-            ax.errorbar(k + shift, mean, yerr=std, fmt="o-", color=colour, capsize=3, label=f"{label} mean ± std")
+    for ax, name, log in zip(axes[0], names, log_scale):
+        p = [s["posterior"]["parameters"][name] for s in summaries]
+        median = np.array([x["q50"] for x in p])
+        ax.errorbar(k - 0.08, median, yerr=[median - np.array([x["q05"] for x in p]),
+                                            np.array([x["q95"] for x in p]) - median],
+                    fmt="o-", color="C0", capsize=3, label="posterior median, 90 % interval")
+        search = [s["search"]["parameters"][name] for s in summaries]
+        if log and all("log10_mean" in x for x in search):
+            centre = np.array([10 ** x["log10_mean"] for x in search])
+            factor = np.array([10 ** x["log10_std"] for x in search])
+            bars, label = [centre - centre / factor, centre * factor - centre], "search (filter σ) log mean ± std"
+        else:
+            centre = np.array([x["mean"] for x in search])
+            std = np.array([x["std"] for x in search])
+            bars, label = [std, std], "search (filter σ) mean ± std"
+        ax.errorbar(k + 0.08, centre, yerr=bars, fmt="s-", color="C1", capsize=3, label=label)
+        if log:
+            ax.set_yscale("log")
         ax.set_xlabel("iteration")
         ax.set_ylabel(AXIS_LABELS.get(name, name))
-        ax.grid(alpha=0.3)
+        ax.grid(alpha=0.3, which="both")
         ax.legend(fontsize=7)
     ax = axes[0][-1]
     ax.semilogy(k, [s["posterior"]["ess"] for s in summaries], "o-", color="C0", label="posterior ESS [samples]")

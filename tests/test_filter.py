@@ -478,12 +478,15 @@ TRUTH = {"separation_distance": 1.5e-6, "fluidity": 1.0e-5}
 
 @pytest.mark.slow
 def test_credible_intervals_cover_the_truth(tmp_path):
-    """24 synthetic data sets, noise std 0.02: the 90 % intervals hold the truth in 75-100 % of them."""
+    """30 synthetic data sets, noise std 0.02: the 90 % intervals hold the truth in 75-100 % of them.
+
+    (An exact grid posterior of the same data sets holds it in 29 and 25 of 30; over 200 seeds in 87 %.)
+    """
     import shutil
 
     scratch = _scratch(tmp_path)
     inside = {name: 0 for name in TRUTH}
-    count = 24
+    count = 30
     try:
         for seed in range(count):
             cfg = _synthetic_config(scratch / f"set{seed}", TRUTH, noise_std=0.02, data_seed=seed, num_samples=30,

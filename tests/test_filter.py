@@ -426,7 +426,7 @@ def test_identifiability_note_for_a_posterior_that_fills_its_box():
 
 # ------------------------------------------------------------------ the real loop on the analytic law
 
-def _synthetic_config(directory, truth: dict, *, noise_std: float, data_seed: int, points: int = 50,
+def _synthetic_config(directory, truth: dict, *, noise_std: float, data_seed: int, points: int = 80,
                       errors: bool = False, **calibration):
     """A PA12 config whose one data file holds the analytic law at truth plus Gaussian noise of noise_std."""
     import yaml
@@ -480,7 +480,7 @@ TRUTH = {"separation_distance": 1.5e-6, "fluidity": 1.0e-5}
 def test_credible_intervals_cover_the_truth(tmp_path):
     """30 synthetic data sets, noise std 0.02: the 90 % intervals hold the truth in 75-100 % of them.
 
-    (An exact grid posterior of the same data sets holds it in 29 and 25 of 30; over 200 seeds in 87 %.)
+    (An exact grid posterior of the same data sets holds it in 27 of 30 for each; over 200 seeds in 88 and 90 %.)
     """
     import shutil
 
@@ -541,7 +541,7 @@ def test_error_column_gives_a_known_noise_model(tmp_path):
     """a_over_R_err in the data file: the likelihood uses it, and the reported noise is that error."""
     cfg = _synthetic_config(tmp_path / "data", TRUTH, noise_std=0.02, data_seed=3, errors=True, num_samples=20,
                             tol=0.1, max_iterations=3)
-    assert cfg.calibration.data[0].neck_ratio_err == (0.02,) * 50
+    assert cfg.calibration.data[0].neck_ratio_err == (0.02,) * 80
     result = _calibrate_analytic(cfg, tmp_path / "out")
     (noise,) = result["noise"].values()
     assert noise == {"kind": "known", "std": pytest.approx(0.02, rel=1e-12), "unit": "1 (a/R)"}

@@ -323,8 +323,19 @@ class Calibration:
                      f"{conv['ess']:.0f}/{conv['ess_needed']:.0f}  "
                      + ("converged" if conv["converged"] else
                         ("NOT converged (max_iterations reached)" if k + 1 >= self.settings.max_iterations
-                         else "not converged yet")))
+                         else "not converged yet" + self._eta(k, summary))))
         return text
+
+    def _eta(self, k: int, summary: dict) -> str:
+        """Estimated iterations (and time at this session's pace) until the posterior ESS reaches 1/tol²."""
+        conv = summary["convergence"]
+        gain = conv["ess"] / (k + 1)
+        if gain <= 0 or conv["ess"] >= conv["ess_needed"]:
+            return ""
+        more = math.ceil((conv["ess_needed"] - conv["ess"]) / gain)
+        pace = getattr(self, "_started", None)
+        seconds = "" if pace is None else f", ~{(time.perf_counter() - pace) / (k + 1) * more:.0f} s"
+        return f" (ESS suggests ~{more} more iterations{seconds})"
 
     def _load_simulations(self, k: int, n: int) -> tuple[np.ndarray, list[list[dict]]]:
         sims = self._iter_dir(k) / "simulations"
@@ -464,7 +475,7 @@ class Calibration:
     def run(self) -> dict:
         """Iterate until the posterior has converged (or max_iterations); write calibration.json and the prediction."""
         self._prepare()
-        started = time.perf_counter()
+        started = self._started = time.perf_counter()
         try:
             sigma = self.settings.sigma_start
             previous = None

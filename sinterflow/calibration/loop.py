@@ -405,20 +405,29 @@ class Calibration:
         # The search: GrainLearning's σ tuned to the ESS target, never below the σ at which the filter's
         # Gaussian is the noise model's best fit (nor below sigma_tol): narrower, the samples would miss the
         # posterior they are meant to cover.  (Measured on the analytic law: twice this floor gave the same
-        # posterior and coverage but took 16 instead of 14 iterations for Exp91D.)
+        # posterior and coverage but took 16 instead of 14 iterations for Exp91D.)  The filter weighs the
+        # samples of every iteration so far against their pooled proposal density, so that a good sample
+        # found early is never forgotten (with the current iteration's samples alone, one lucky Halton point
+        # near the mode kept the posterior ESS at 1 for 25 iterations while the search crept towards it).
         floor, variances = posterior.search_noise_floor(ssr, observed, self.noise)
         sigma_min = min(max(floor, self.settings.sigma_tol), sigma_max)
-        sigma, weights, ess = smc.tune_sigma(simulated, observed, proposal, ess_target=self.settings.ess_target,
-                                             sigma_max=sigma_max, sigma_min=sigma_min, inverse_weights=variances)
+        pooled_density = np.exp(posterior.pooled_log_proposal(pool["unit"], pool["proposals"]))
+        # ess_target keeps its GrainLearning meaning, a fraction of one iteration's num_samples: the tuned
+        # σ gives the pool an effective size of ess_target · num_samples
+        fraction = self.settings.ess_target * len(values) / len(pool["values"])
+        sigma, weights, ess_fraction = smc.tune_sigma(pool["simulated"], observed, pooled_density,
+                                                      ess_target=fraction, sigma_max=sigma_max,
+                                                      sigma_min=sigma_min, inverse_weights=variances)
+        ess = ess_fraction * len(pool["values"]) / len(values)
         final = weights[:, -1]
-        stats = smc.summarize(values, final)
-        log_stats = smc.summarize(np.log10(np.clip(values, np.finfo(float).tiny, None)), final)
-        mixture = sampling.fit_mixture(unit, final, max_components=self.settings.max_components,
+        stats = smc.summarize(pool["values"], final)
+        log_stats = smc.summarize(np.log10(np.clip(pool["values"], np.finfo(float).tiny, None)), final)
+        mixture = sampling.fit_mixture(pool["unit"], final, max_components=self.settings.max_components,
                                        covariance_type=self.settings.covariance_type,
                                        random_state=self.settings.seed + k)
         write_json(directory / "mixture.json", {"coordinates": "unit box (log10 where log_scale)",
                                                  "parameters": self.names, "mixture": mixture.to_dict()})
-        self._write_tables(directory, values, simulated, weights)
+        self._write_tables(directory, values, simulated, weights, pool["index"])
         convergence = posterior.stability(None if previous is None else previous["posterior"], result, self.names,
                                           self.settings.tol)
         summary = {
@@ -428,7 +437,8 @@ class Calibration:
             "search": {
                 "about": "the filter's search: weights at σ tuned to the ESS target; their spread places the next "
                          "samples and is not the posterior's uncertainty",
-                "sigma": sigma, "sigma_floor": floor, "sigma_min_used": sigma_min, "ess": ess,
+                "sigma": sigma, "sigma_floor": floor, "sigma_min_used": sigma_min,
+                "ess": ess, "ess_unit": "num_samples (the pooled samples' effective size / samples per iteration)",
                 "equivalent_noise_std": float(np.sqrt(sigma * np.max(observed ** 2))),
                 "parameters": {name: {"mean": float(stats["mean"][j]), "std": float(stats["std"][j]),
                                       "cv_percent": float(stats["cv_percent"][j]),
@@ -436,7 +446,8 @@ class Calibration:
                                       "log10_mean": float(log_stats["mean"][j]),
                                       "log10_std": float(log_stats["std"][j]),
                                       "unit": PARAMETER_UNITS[name]} for j, name in enumerate(self.names)},
-                "most_probable_sample": stats["most_probable_index"]},
+                "most_probable_sample": pool["index"][stats["most_probable_index"]],
+                "pooled_samples": len(final)},
             "posterior": result,
             "convergence": convergence,
         }
@@ -444,10 +455,12 @@ class Calibration:
             try:
                 from sinterflow.plots import plot_ensemble, plot_parameter_space
 
-                plot_parameter_space(values, final, self.names, self.lower, self.upper, self.log_scale,
+                own = final[-len(values):]
+                own = own / own.sum() if own.sum() > 0 else np.full(len(values), 1.0 / len(values))
+                plot_parameter_space(pool["values"], final, self.names, self.lower, self.upper, self.log_scale,
                                      directory / "parameters.png",
-                                     title=f"iteration {k}: samples coloured by the search weight")
-                plot_ensemble(curves, final, self.observations, directory / "ensemble.png",
+                                     title=f"iteration {k}: samples so far coloured by the search weight")
+                plot_ensemble(curves, own, self.observations, directory / "ensemble.png",
                               title=f"iteration {k}: observed vs ensemble, search weights "
                                     f"(search σ = {sigma:.3g}, ESS = {ess:.2f})")
             except Exception as exc:  # a plot must never lose a computed iteration
@@ -455,14 +468,14 @@ class Calibration:
         write_json(marker, summary)
         return summary
 
-    def _write_tables(self, directory: Path, values, simulated, weights) -> None:
+    def _write_tables(self, directory: Path, values, simulated, weights, index) -> None:
         n = len(values)
         obs_t = np.concatenate(self.observations.times)
-        head = ["# sinterflow search weights per observation step (the filter's weights at the search sigma after "
-                "each step; last column = the search's weights, not the reported posterior)",
+        head = ["# sinterflow search weights per observation step of every sample so far (the filter's weights at "
+                "the search sigma after each step; last column = the search's weights, not the reported posterior)",
                 "# units: dimensionless; step k is the observation at time_s[k] of the simulated.csv header",
-                ",".join(["sample", *[f"step_{j}" for j in range(weights.shape[1])]])]
-        rows = [",".join([str(i), *[repr(float(w)) for w in weights[i]]]) for i in range(n)]
+                ",".join(["iteration", "sample", *[f"step_{j}" for j in range(weights.shape[1])]])]
+        rows = [",".join([str(j), str(i), *[repr(float(w)) for w in weights[r]]]) for r, (j, i) in enumerate(index)]
         atomic_write(directory / "weights.csv", "\n".join(head + rows) + "\n")
         head = ["# sinterflow simulated a/R [1] of each sample at the observed times",
                 "# time_s: " + " ".join(repr(float(t)) for t in obs_t),

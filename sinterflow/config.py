@@ -193,7 +193,7 @@ class CalibrationSettings:
     num_samples: int = 50
     max_iterations: int = 10
     ess_target: float = 0.3
-    tol: float = 0.01
+    tol: float = 0.05              # convergence: posterior mean/std moved < tol·std and ESS >= 1/tol²
     sigma_tol: float = 1e-4
     sigma_start: float = 0.7
     seed: int = 0
@@ -411,7 +411,7 @@ def _calibration(sec: Section, config_path: Path) -> CalibrationSettings:
         num_samples=sec.integer("num_samples", 50, minimum=2),
         max_iterations=sec.integer("max_iterations", 10, minimum=1),
         ess_target=ess,
-        tol=sec.number("tol", 0.01, positive=True),
+        tol=sec.number("tol", 0.05, positive=True),
         sigma_tol=sec.number("sigma_tol", 1e-4, positive=True),
         sigma_start=sec.number("sigma_start", 0.7, positive=True),
         seed=sec.integer("seed", 0, minimum=0),

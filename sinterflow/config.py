@@ -464,7 +464,7 @@ def read_curve(path: Path, *, radius: float | None = None, node: Node | None = N
             e = float(cells[2]) if with_errors else 1.0
         except (ValueError, IndexError):
             columns = "time_s,a_over_R,a_over_R_err" if with_errors else "time_s,a_over_R"
-            raise fail(f"is not {3 if with_errors else 2} numbers: {text!r}.",
+            raise fail(f"is not {'three' if with_errors else 'two'} numbers: {text!r}.",
                        f"each row is '{columns}' with plain numbers.", number) from None
         if not (math.isfinite(t) and math.isfinite(y) and math.isfinite(e)):
             raise fail("holds a non-finite value.", "remove or correct it.", number)

@@ -589,6 +589,7 @@ class Calibration:
                           "coordinates": result_posterior["coordinates"],
                           "samples_file": "posterior.csv"},
             "noise_model": self.noise.describe(),
+            "caveats": _data_caveats(self.settings.data),
             "noise": result_posterior["noise"],
             "identifiability": {n: p["identifiability"]["note"] for n, p in result_posterior["parameters"].items()
                                 if p["identifiability"]["note"]},
@@ -664,6 +665,21 @@ class Calibration:
                                self.output_dir / "prediction_loglog", self.figure_formats)
         except Exception as exc:  # pragma: no cover - plotting must not lose results
             self.progress.warn(f"a figure failed: {exc}")
+
+
+def _data_caveats(datasets) -> list[str]:
+    """Warnings about data that break the noise model's independence assumption (a 'data_kind: derived' header)."""
+    caveats = []
+    for data in datasets:
+        try:
+            header = [ln.lower() for ln in Path(data.path).read_text().splitlines() if ln.startswith("#")]
+        except OSError:
+            continue
+        if any(ln.startswith("# data_kind:") and "derived" in ln for ln in header):
+            caveats.append(f"{data.label}: the file holds interpolated (derived) points, not independent "
+                           "measurements; the posterior treats each point as an independent measurement, so its "
+                           "width is too small by an unknown factor (about sqrt(points / measured points))")
+    return caveats
 
 
 def _settings_dict(settings) -> dict:

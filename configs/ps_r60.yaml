@@ -29,7 +29,7 @@ calibration:
       separation_distance: {param_min: 1.0e-8, param_max: 9.0e-6, log_scale: true}
       fluidity: {param_min: 1.0e-3, param_max: 1000.0, log_scale: true}
   num_samples: 50
-  max_iterations: 25               # an upper bound: the run stops when converged (tol)
+  max_iterations: 40               # an upper bound (measured: 35 iterations for ps_r30 reference)
   ess_target: 0.3
   tol: 0.05                        # converged: posterior mean and std moved < tol·std, ESS >= 1/tol² = 400
   sigma_start: 0.7

@@ -133,7 +133,8 @@ KEYS: tuple[Key, ...] = (
     Key("calibration.max_iterations", "integer", 10, "iterations at most", low=1, high=1000),
     Key("calibration.ess_target", "number", 0.3, "target effective sample size fraction", low=0.0, high=1.0,
         low_open=True, high_open=True),
-    Key("calibration.tol", "number", 0.01, "stop when the posterior mean moves less than this (relative)",
+    Key("calibration.tol", "number", 0.05, "convergence: the posterior mean and std move by less than tol "
+        "posterior stds in an iteration and the posterior ESS is at least 1/tol²",
         low=0.0, low_open=True),
     Key("calibration.sigma_tol", "number", 1e-4, "stop when σ falls below this", low=0.0, low_open=True),
     Key("calibration.sigma_start", "number", 0.7, "first σ of the likelihood (relative)", low=0.0, low_open=True),
@@ -296,6 +297,7 @@ class DataSet:
     label: str
     material: str | None = None      # the '# material:' header's first word, if any
     state: str | None = None         # the '# state:' header's first word, if any
+    neck_ratio_err: tuple[float, ...] | None = None   # optional a_over_R_err column: 1-σ error of a/R [-]
 
 
 @dataclass(frozen=True)
@@ -727,7 +729,11 @@ def _header_value(text: str, key: str) -> str | None:
 
 def read_curve(path: Path, *, radius: float | None = None, node: Node | None = None,
                label: str | None = None) -> DataSet:
-    """Read a measured a/R(t) CSV (columns time_s, a_over_R; '#' header with particle_radius_R_m)."""
+    """Read a measured a/R(t) CSV (columns time_s, a_over_R[, a_over_R_err]; '#' header with particle_radius_R_m).
+
+    The optional third column a_over_R_err is the 1-σ measurement error of a/R [-] per point; without it the
+    calibration treats the noise level of the file as unknown and estimates it (see calibration/posterior.py).
+    """
     path = Path(path)
 
     def fail(message: str, fix: str, line: int | None = None, field_name: str | None = None) -> ConfigError:
@@ -741,7 +747,9 @@ def read_curve(path: Path, *, radius: float | None = None, node: Node | None = N
     header_radius = header_material = header_state = None
     times: list[float] = []
     ratios: list[float] = []
+    errors: list[float] = []
     header_seen = False
+    with_errors = False
     for number, line in enumerate(read_text(path, "data file").splitlines(), start=1):
         text = line.strip()
         if not text:
@@ -765,19 +773,25 @@ def read_curve(path: Path, *, radius: float | None = None, node: Node | None = N
         cells = [c.strip() for c in text.split(",")]
         if not header_seen:
             header_seen = True
-            if cells[:2] == ["time_s", "a_over_R"]:
+            if cells in (["time_s", "a_over_R"], ["time_s", "a_over_R", "a_over_R_err"]):
+                with_errors = len(cells) == 3
                 continue
-            raise fail("should be the column header 'time_s,a_over_R'.",
+            raise fail("should be the column header 'time_s,a_over_R' (or 'time_s,a_over_R,a_over_R_err').",
                        "add the header line; times in s, neck ratio a/R dimensionless.", number)
         try:
             t, y = float(cells[0]), float(cells[1])
+            e = float(cells[2]) if with_errors else 1.0
         except (ValueError, IndexError):
-            raise fail(f"is not two numbers: {text[:80]!r}.",
-                       "each row is 'time_s,a_over_R' with plain numbers.", number) from None
-        if not (math.isfinite(t) and math.isfinite(y)):
+            columns = "time_s,a_over_R,a_over_R_err" if with_errors else "time_s,a_over_R"
+            raise fail(f"is not {'three' if with_errors else 'two'} numbers: {text[:80]!r}.",
+                       f"each row is '{columns}' with plain numbers.", number) from None
+        if not (math.isfinite(t) and math.isfinite(y) and math.isfinite(e)):
             raise fail("holds a non-finite value.", "remove or correct it.", number)
         if t < 0:
             raise fail(f"time {t} s is negative.", "times start at 0 s (the first contact).", number, "time_s")
+        if not e > 0:
+            raise fail(f"a_over_R_err = {e} is not positive.",
+                       "give each point's 1-sigma error of a/R (> 0), or drop the column.", number, "a_over_R_err")
         if y < 0:
             raise fail(f"a/R = {y} is negative.", "a neck ratio is >= 0; correct the value.",
                        number)
@@ -790,6 +804,7 @@ def read_curve(path: Path, *, radius: float | None = None, node: Node | None = N
                        "strictly increasing.", "sort the rows by time and remove duplicates.", number)
         times.append(t)
         ratios.append(y)
+        errors.append(e)
     if not times:
         raise fail("the data file has no data rows.", "add rows 'time_s,a_over_R' after the header.")
     chosen = radius if radius is not None else header_radius
@@ -797,4 +812,6 @@ def read_curve(path: Path, *, radius: float | None = None, node: Node | None = N
         raise fail("gives no particle radius.", "add radius: M to its entry in the config, or a "
                    "'# particle_radius_R_m: ...' header line.")
     return DataSet(path=path, radius=chosen, time_s=tuple(times), neck_ratio=tuple(ratios),
-                   label=label or path.stem, material=header_material, state=header_state)
+    return DataSet(path=path, radius=chosen, time_s=tuple(times), neck_ratio=tuple(ratios),
+                   label=label or path.stem, material=header_material, state=header_state,
+                   neck_ratio_err=tuple(errors) if with_errors else None)

@@ -399,8 +399,8 @@ def test_labels_with_commas_and_quotes(tmp_path, engine):
     assert result["rmse"][first] == result["rmse"][second]  # the same curve twice
     with open(out / "prediction.csv", newline="") as handle:
         rows = list(csv.reader(line for line in handle if not line.startswith("#")))
-    assert rows[0] == ["dataset", "time_s", "a_over_R"]
-    assert {r[0] for r in rows[1:]} == {first, second} and all(len(r) == 3 for r in rows)
+    assert rows[0][:3] == ["dataset", "time_s", "a_over_R"]
+    assert {r[0] for r in rows[1:]} == {first, second} and all(len(r) == len(rows[0]) for r in rows)
 
 
 # ----------------------------------------------------------------------------- executors

@@ -107,7 +107,8 @@ KEYS: tuple[Key, ...] = (
         "m", low=1e-7, high=1e-3, why=_RADIUS_WHY),
     Key("particles", "string", None, "a CSV of particles (columns x, y, z, radius in m), relative to the config, "
         "instead of a pair"),
-    Key("lattice", "block", None, "a generated lattice {type: sc or fcc, n: [nx, ny, nz]} of spheres of `radius` instead of a pair"),
+    Key("lattice", "block", None, "a generated lattice {type: sc or fcc, n: [nx, ny, nz]} of spheres of `radius` "
+        "instead of a pair"),
     Key("boundary", "block", None, "with particles/lattice: periodic or free, or one per axis [x, y, z]",
         type_text="string or list"),
     Key("box", "block", None, "with particles/lattice: [[xlo, xhi], [ylo, yhi], [zlo, zhi]] in m", type_text="list"),
@@ -811,7 +812,6 @@ def read_curve(path: Path, *, radius: float | None = None, node: Node | None = N
     if chosen is None:
         raise fail("gives no particle radius.", "add radius: M to its entry in the config, or a "
                    "'# particle_radius_R_m: ...' header line.")
-    return DataSet(path=path, radius=chosen, time_s=tuple(times), neck_ratio=tuple(ratios),
     return DataSet(path=path, radius=chosen, time_s=tuple(times), neck_ratio=tuple(ratios),
                    label=label or path.stem, material=header_material, state=header_state,
                    neck_ratio_err=tuple(errors) if with_errors else None)

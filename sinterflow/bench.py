@@ -196,12 +196,17 @@ def bench_blocks(work: Path, repeats: int = BLOCK_REPEATS) -> dict[str, dict]:
         # CPU-time efficiency: the work two ranks do for the same steps (ghosts, communication) against one
         # rank's; the wall-clock efficiency reaches it on two otherwise idle cores
         cpu_efficiency = [a["cpu_s"] / b["cpu_s"] for a, b in zip(one, two)]
+        # pair-time efficiency: LIGGGHTS' pair time (mean over ranks) on 1 rank against 2 x that on 2 ranks,
+        # the force computation's own scaling without the waiting that other jobs on the machine cause
+        pair_efficiency = [a["pair_s"] / (2.0 * b["pair_s"]) for a, b in zip(one, two)]
         rows[f"2-rank efficiency, {n**3} {model}"] = {
             "target": ">= 0.80" if model == "sintering" else "(reference)",
             "wall_efficiency": float(np.median(efficiency)),
             "spread": f"{min(efficiency):.3g}-{max(efficiency):.3g}",
             "cpu_time_efficiency": float(np.median(cpu_efficiency)),
-            "cpu_spread": f"{min(cpu_efficiency):.3g}-{max(cpu_efficiency):.3g}", "repeats": len(efficiency),
+            "cpu_spread": f"{min(cpu_efficiency):.3g}-{max(cpu_efficiency):.3g}",
+            "pair_time_efficiency": float(np.median(pair_efficiency)),
+            "pair_spread": f"{min(pair_efficiency):.3g}-{max(pair_efficiency):.3g}", "repeats": len(efficiency),
             "load_average_1min": os.getloadavg()[0]}
     return rows
 

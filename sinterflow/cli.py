@@ -233,10 +233,12 @@ def _check_calibration_runs(cfg, formulation: str | None) -> None:
 @click.option("--t-end", type=float, default=None, help="Simulated time [s].")
 @click.option("--timeout", type=float, default=None, help="Engine time-out [s].")
 @click.option("--engine", "engine_path", default=None, help="A LIGGGHTS binary instead of the cached build.")
+@click.option("--ranks", type=int, default=1, show_default=True,
+              help="MPI ranks for a particle set (> 1 runs the MPI engine of `sinterflow engine build --mpi`).")
 @_MATERIALS_OPTION
 @user_errors
 def simulate(config: Path, output: Path, radius, radius2, fluidity, separation_distance, formulation, t_end,
-             timeout, engine_path, materials_file) -> None:
+             timeout, engine_path, ranks, materials_file) -> None:
     """Simulate a particle pair (curve.csv) or a config's particle set (contacts.csv, ...) into OUTPUT.
 
     CONFIG is a YAML file, or the name of a shipped config (e.g. pa12_virgin) when no such file exists.
@@ -252,7 +254,12 @@ def simulate(config: Path, output: Path, radius, radius2, fluidity, separation_d
     from sinterflow.engine.run import LAUNCH_NAME, LOG_NAME, SCREEN_NAME
     from sinterflow.simulate import DECK_NAME, DUMP_NAME
 
+    if ranks < 1:
+        raise ConfigError(f"must be at least 1, got {ranks}.", field="--ranks", fix="give --ranks 1 or more.")
     cfg = load_config(_config_path(config), materials_file=materials_file, need_data=False)
+    if cfg.packing is None and ranks > 1:
+        raise ConfigError("--ranks applies to particle sets; a pair runs on one process.", path=cfg.path,
+                          field="--ranks", fix="leave out --ranks, or give the config particles: or lattice:.")
     if cfg.packing is not None:
         if radius is not None or radius2 is not None:
             raise ConfigError("--radius and --radius2 apply to pairs; this config gives a particle set.",
@@ -260,7 +267,7 @@ def simulate(config: Path, output: Path, radius, radius2, fluidity, separation_d
                               "the config's radius (lattice), and leave out --radius/--radius2.")
         factory = cfg.pair_for_radii(fluidity=fluidity, separation_distance=separation_distance,
                                      formulation=formulation)
-        found = find_engine(engine_path)
+        found = find_engine(engine_path, mpi=ranks > 1)
         _check_output(output, create=True)
         results = ("summary.json", "contacts.csv", "contacts.csv.gz", "positions.csv", "block.csv",
                    "particles.png", "particles.pdf", "particles.svg", "vtk")
@@ -270,7 +277,7 @@ def simulate(config: Path, output: Path, radius, radius2, fluidity, separation_d
                      signature=("summary.json", particles_deck.DECK_NAME)):
             _, summary = simulate_particles_to_dir(cfg.packing, factory, output, t_end=t_end or cfg.t_end,
                                                    output_interval=cfg.output_interval, engine=found,
-                                                   timeout_s=timeout or cfg.timeout_s,
+                                                   timeout_s=timeout or cfg.timeout_s, ranks=ranks,
                                                    config={"file": str(cfg.path), "content": cfg.raw})
         shrink = ", ".join(f"{k} {100 * v:.3g} %" for k, v in summary["linear_shrinkage_final"].items())
         click.echo(f"{output}: {summary['particles']} particles, {summary['contacts_final']} contacts at the end, "

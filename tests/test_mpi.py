@@ -228,3 +228,28 @@ def test_mpi_build_without_openmpi_says_what_to_install(run_cli, clean_env, tmp_
     assert "mpicxx and mpirun are not installed" in result.stderr
     assert "apt-get install libopenmpi-dev openmpi-bin" in result.stderr and "Fix:" in result.stderr
     assert not home.exists() or list(home.iterdir()) == [], "nothing may be written before the check"
+
+
+@pytest.mark.engine
+def test_particle_config_on_two_ranks_equals_one(mpi_engine, engine, run_cli, tmp_path):
+    """`sinterflow simulate CONFIG --ranks 2` on the shipped block config (the shared many-particle path) gives
+    the per-contact curves of the serial run within 1e-8 in a/R; --ranks on a pair config is refused."""
+    import csv
+
+    tables = {}
+    for ranks in (1, 2):
+        out = tmp_path / f"r{ranks}"
+        result = run_cli("simulate", CONFIGS_DIR / "pa12_block.yaml", "--output", out, "--t-end", "0.5",
+                         "--ranks", ranks, timeout=300)
+        assert result.returncode == 0, result.stderr
+        with open(out / "contacts.csv", newline="") as handle:
+            rows = list(csv.reader(line for line in handle if not line.startswith("#")))
+        header, body = rows[0], rows[1:]
+        key = [header.index("time_s"), header.index("id1"), header.index("id2")]
+        value = header.index("a_over_R")
+        tables[ranks] = {tuple(float(r[k]) for k in key): float(r[value]) for r in body}
+        assert json.loads((out / "summary.json").read_text())["engine"]["mpi"] is (ranks > 1)
+    assert tables[1].keys() == tables[2].keys() and len(tables[1]) > 100
+    assert max(abs(tables[1][k] - tables[2][k]) for k in tables[1]) <= 1e-8
+    refused = run_cli("simulate", CONFIGS_DIR / "pa12_virgin.yaml", "--output", tmp_path / "pair", "--ranks", 2)
+    assert refused.returncode == 2 and "--ranks" in refused.stderr and "Traceback" not in refused.stderr

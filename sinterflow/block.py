@@ -42,7 +42,7 @@ class Block:
     @property
     def spacing(self) -> float:
         """Centre distance of nearest neighbours [m]: 2R(1 - 1e-5), the pair's initial overlap (spec 4)."""
-        from sinterflow.simulate import INITIAL_OVERLAP
+        from sinterflow.physics.law import INITIAL_OVERLAP
 
         return 2.0 * (1.0 - INITIAL_OVERLAP) * self.params.radius
 
@@ -93,7 +93,7 @@ def render(block: Block, *, model: str = "sintering", dt: float, steps_per_outpu
            processors: str = "* * *", hertz_youngs_modulus: float | None = None, atom_dump: bool = True,
            warmup_steps: int = 0, liggghts_version: str = "3.8.0") -> str:
     """The block's LIGGGHTS deck for the sintering model, or LIGGGHTS' stock hertz model (benchmark baseline)."""
-    from sinterflow.simulate import PROPERTIES
+    from sinterflow.decks import PROPERTIES
 
     p = block.params
     if model == "sintering":

@@ -210,7 +210,9 @@ def test_radius2_on_the_command_line_and_in_a_batch_table(run_cli, tmp_path):
     assert summary["parameters"]["radius2"] == 16.05e-6
     assert summary["derived"]["D_m"] == pytest.approx(2 * 32.1e-6 * 16.05e-6 / (48.15e-6), rel=1e-12)
     table = tmp_path / "table.csv"
-    table.write_text("fluidity,separation_distance,radius2\n2.7e-5,6.5e-7,16.05e-6\n2.7e-5,6.5e-7,32.1e-6\n")
+    values = load_config(CONFIGS_DIR / "pa12_virgin.yaml").values_for()  # the config's own C1 and δc
+    c1, dc = values["fluidity"], values["separation_distance"]
+    table.write_text(f"fluidity,separation_distance,radius2\n{c1!r},{dc!r},16.05e-6\n{c1!r},{dc!r},32.1e-6\n")
     result = run_cli("batch", CONFIGS_DIR / "pa12_virgin.yaml", table, "--output", tmp_path / "batch", "--t-end", "2")
     assert result.returncode == 0, result.stderr
     sets = json.loads((tmp_path / "batch" / "batch.json").read_text())["sets"]

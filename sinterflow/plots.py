@@ -10,8 +10,15 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from sinterflow.calibration.posterior import weighted_quantiles  # noqa: E402
 from sinterflow.fileio import save_figure  # noqa: E402
+
+
+def weighted_quantiles(values, weights, quantiles):
+    """Weighted quantiles (calibration.posterior's; imported on use so that a pair's plot needs no filter code)."""
+    from sinterflow.calibration.posterior import weighted_quantiles as quantile_function
+
+    return quantile_function(values, weights, quantiles)
+
 
 REGIME_COLOURS = {1: "#c7e9c0", 2: "#fdd0a2", 3: "#c6dbef"}
 REGIME_NAMES = {1: "1 adhesive (JKR)", 2: "2 visco-elastic", 3: "3 viscous"}

@@ -7,7 +7,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.special import logsumexp
-from sklearn.mixture import BayesianGaussianMixture
 
 _JITTER = 1e-12
 
@@ -142,6 +141,8 @@ def fit_mixture(unit_samples: np.ndarray, weights: np.ndarray, *, max_components
     copies = np.floor(10.0 * len(weights) * weights).astype(int)
     training = np.repeat(unit_samples, copies, axis=0)
     num_distinct = len(np.unique(training, axis=0))
+    from sklearn.mixture import BayesianGaussianMixture  # imported here: ~1 s, only the filter needs it
+
     estimator = BayesianGaussianMixture(
         n_components=max(1, min(max_components, num_distinct)),
         covariance_type=covariance_type,

@@ -269,7 +269,7 @@ class Calibration:
         return text
 
     def _eta(self, k: int, summary: dict) -> str:
-        """Estimated iterations (and time at this session's pace) until the posterior ESS reaches 1/tol²."""
+        """Estimated iterations (and time at this run's pace) until the posterior ESS reaches 1/tol²."""
         conv = summary["convergence"]
         gain = conv["ess"] / (k + 1)
         if gain <= 0 or conv["ess"] >= conv["ess_needed"]:

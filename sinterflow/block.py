@@ -14,6 +14,7 @@ from pathlib import Path
 import jinja2
 import numpy as np
 
+from sinterflow.engine.dump import read_blocks
 from sinterflow.engine.profile import Engine
 from sinterflow.engine.run import RunResult, run_deck
 from sinterflow.errors import EngineError
@@ -158,67 +159,23 @@ def run_block(engine: Engine, run_dir: Path, block: Block, deck: str, *, ranks: 
 def read_contacts(path: Path, columns: tuple[str, ...] = SINTERING_COLUMNS) -> tuple[np.ndarray, dict]:
     """(steps, {(id1, id2): {column: array over outputs (nan where not in contact)}}) from the local dump."""
     path = Path(path)
-    if not path.is_file():
-        raise EngineError(f"The engine finished without writing its dump {path.name}.", run_dir=path.parent,
-                          fix="read the engine log in that directory.")
-    steps: list[int] = []
-    per_step: list[dict[tuple[int, int], list[float]]] = []
-    try:
-        for step, rows in _local_blocks(path):
-            seen: dict[tuple[int, int], list[float]] = {}
-            for row in rows:
-                id1, id2 = int(float(row[0])), int(float(row[1]))
-                key = (min(id1, id2), max(id1, id2))
-                values = [float(v) for v in row[2:2 + len(columns)]]
-                if key in seen and seen[key] != values:
-                    raise EngineError(f"The dump {path.name} holds contact {key} twice with different values at "
-                                      f"step {step}.", run_dir=path.parent, fix="report this engine bug.")
-                seen[key] = values
-            steps.append(step)
-            per_step.append(seen)
-    except (StopIteration, ValueError, IndexError) as exc:
-        raise EngineError(f"The dump {path.name} is truncated or malformed after output {len(steps)} "
-                          f"({type(exc).__name__}: {exc or 'end of file'}).", run_dir=path.parent,
-                          fix="read the engine log in that directory; the run may have been cut short.") from None
-    keys = sorted(set().union(*per_step)) if per_step else []
-    contacts = {}
-    for key in keys:
-        table = np.full((len(columns), len(steps)), np.nan)
-        for k, seen in enumerate(per_step):
-            if key in seen:
-                table[:, k] = seen[key]
-        contacts[key] = dict(zip(columns, table))
-    return np.asarray(steps), contacts
-
-
-def _local_blocks(path: Path):
-    """Yield (step, rows) of a LIGGGHTS local dump."""
-    with open(path) as handle:
-        lines = iter(handle)
-        for line in lines:
-            if not line.startswith("ITEM: TIMESTEP"):
-                continue
-            step = int(next(lines))
-            next(lines)  # ITEM: NUMBER OF ENTRIES
-            count = int(next(lines))
-            while not next(lines).startswith("ITEM: ENTRIES"):
-                pass
-            yield step, [next(lines).split() for _ in range(count)]
+    dump = read_blocks(path, None, 2 + len(columns))
+    block = dump.block_of_row()
+    ids = np.sort(dump.rows[:, :2].astype(np.int64), axis=1)
+    table: dict[tuple[int, int], np.ndarray] = {}
+    for row, k, (id1, id2) in zip(dump.rows[:, 2:], block, ids):
+        key = (int(id1), int(id2))
+        values = table.setdefault(key, np.full((len(columns), len(dump.steps)), np.nan))
+        if not np.isnan(values[0, k]) and not np.array_equal(values[:, k], row):
+            raise EngineError(f"The dump {path.name} holds contact {key} twice with different values at "
+                              f"step {int(dump.steps[k])}.", run_dir=path.parent, fix="report this engine bug.")
+        values[:, k] = row
+    contacts = {key: dict(zip(columns, table[key])) for key in sorted(table)}
+    return dump.steps, contacts
 
 
 def read_atoms(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    """(steps, positions[outputs, atoms, 3] in m, sorted by id) from the atom dump."""
-    steps, frames = [], []
-    with open(path) as handle:
-        lines = iter(handle)
-        for line in lines:
-            if not line.startswith("ITEM: TIMESTEP"):
-                continue
-            steps.append(int(next(lines)))
-            next(lines)
-            count = int(next(lines))
-            while not next(lines).startswith("ITEM: ATOMS"):
-                pass
-            rows = np.array([next(lines).split() for _ in range(count)], dtype=float)
-            frames.append(rows[np.argsort(rows[:, 0]), 1:4])
-    return np.asarray(steps), np.asarray(frames)
+    """(steps, positions[outputs, atoms, 3] in m, sorted by id) from the atom dump (columns id x y z radius)."""
+    dump = read_blocks(Path(path), None, 5)
+    frames = [rows[np.argsort(rows[:, 0]), 1:4] for rows in dump.blocks]
+    return dump.steps, np.asarray(frames)

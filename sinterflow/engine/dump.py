@@ -95,8 +95,8 @@ def _missing(path: Path) -> EngineError:
                        fix="read the engine log in that directory.")
 
 
-def read_blocks(path: Path, num_outputs: int, num_columns: int) -> DumpBlocks:
-    """The first num_outputs blocks of a LIGGGHTS local or custom dump, parsed in one pass."""
+def read_blocks(path: Path, num_outputs: int | None, num_columns: int) -> DumpBlocks:
+    """The first num_outputs blocks (None: all) of a LIGGGHTS local or custom dump, parsed in one pass."""
     path = Path(path)
     if not path.is_file():
         raise _missing(path)
@@ -117,7 +117,7 @@ def read_blocks(path: Path, num_outputs: int, num_columns: int) -> DumpBlocks:
                 data.extend(next(lines) for _ in range(count))
                 steps.append(step)
                 counts.append(count)
-                if len(steps) >= num_outputs:
+                if num_outputs is not None and len(steps) >= num_outputs:
                     break
         values = np.array(" ".join(data).split(), dtype=float)
         if values.size != sum(counts) * num_columns:
@@ -129,7 +129,7 @@ def read_blocks(path: Path, num_outputs: int, num_columns: int) -> DumpBlocks:
         raise EngineError(f"The dump {path.name} is truncated or malformed in output block {len(steps)} "
                           f"({type(exc).__name__}: {exc or 'end of file'}).", run_dir=path.parent,
                           fix="read the engine log in that directory; the run may have been cut short.") from None
-    if len(steps) < num_outputs:
+    if num_outputs is not None and len(steps) < num_outputs:
         full = _full_disk_error(path)
         if full is not None:
             raise full

@@ -97,6 +97,20 @@ def test_a_size_distribution_that_does_not_reach_one_is_refused(tmp_path, run_cl
 # ----------------------------------------------------------------------------- engine runs
 
 
+@pytest.mark.engine
+def test_an_unstable_sintering_stage_is_an_error_not_a_curve(tmp_path, run_cli):
+    """At tc/10 the 100-particle layer flies apart in the first output interval (measured: 46 of 100 particles
+    left, silently, before the decks asked LIGGGHTS to stop on lost atoms): an error with the fix, no bed.csv."""
+    config = write_config(tmp_path / "unstable.yaml", bed={"timestep_fraction": 0.1})
+    out = tmp_path / "out"
+    result = run_cli("bed", str(config), "--output", str(out), timeout=600)
+    assert result.returncode != 0, result.stdout
+    assert "Traceback" not in result.stderr, result.stderr
+    assert "Lost atoms" in result.stderr and "bed.timestep_fraction" in result.stderr, result.stderr
+    assert (out / deck.SETTLED_DATA).is_file()                  # the deposition is kept
+    assert not (out / "bed.csv").exists() and not (out / "summary.json").exists()
+
+
 @pytest.fixture(scope="session")
 def mpi_engine():
     """The cached MPI engine; fails (not skips) when `sinterflow engine build --mpi` has not been run."""

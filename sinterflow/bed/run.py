@@ -282,6 +282,14 @@ def merged_dumps(output: Path, plan: BedPlan) -> tuple[list[np.ndarray], list[np
         raise EngineError(f"The sintering stage's dumps lack {len(missing)} of {plan.outputs + 1} outputs (first at "
                           f"t = {missing[0] * plan.output_interval:g} s).", run_dir=output / SINTER_DIR,
                           fix="run again with --resume.")
+    count = len(plan.radii)
+    for k, block in enumerate(atoms):
+        if len(block) != count:
+            raise EngineError(f"The sintering stage lost particles: {len(block)} of the {count} remain at "
+                              f"t = {k * plan.output_interval:g} s (they left the box through the plate or the "
+                              "top: the layer became unstable).", run_dir=output / SINTER_DIR,
+                              fix="lower bed.timestep_fraction (the default 0.02, tc/50, is stable) and read the "
+                                  "segment's log.")
     return atoms, contacts  # type: ignore[return-value]
 
 

@@ -120,9 +120,14 @@ def run_deck(engine: Engine, run_dir: Path, deck_name: str, *, timeout_s: float,
         _raise_rank_error(run_dir, deck_name, ranks)
     if returncode != 0:
         how = f"was killed by signal {-returncode}" if returncode < 0 else f"exited with code {returncode}"
-        raise EngineError(f"The engine run {how}. Its last lines:\n{log_tail(run_dir)}\n", run_dir=run_dir,
-                          fix="correct the parameter the engine names above; if it is a crash of the engine "
-                              "itself, rebuild it with `sinterflow engine build --force`.")
+        tail = log_tail(run_dir)
+        fix = ("correct the parameter the engine names above; if it is a crash of the engine itself, rebuild it "
+               "with `sinterflow engine build --force`.")
+        if "Lost atoms" in tail:
+            fix = ("particles left the box: the run became unstable, which a time step too large for the contacts "
+                   "does (lower timestep_fraction, or bed.timestep_fraction for a powder bed; the defaults are "
+                   "stable); read the log in that directory.")
+        raise EngineError(f"The engine run {how}. Its last lines:\n{tail}\n", run_dir=run_dir, fix=fix)
     text = (run_dir / LOG_NAME).read_text(errors="replace") if (run_dir / LOG_NAME).is_file() else ""
     if "ERROR" in text:
         raise EngineError(f"The engine reported an error. Its last lines:\n{log_tail(run_dir)}\n", run_dir=run_dir,

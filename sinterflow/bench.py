@@ -370,8 +370,8 @@ def bench_blocks(work: Path, repeats: int = BLOCK_REPEATS) -> dict[str, dict]:
 
 def main(argv: list[str] | None = None) -> int:
     """`python -m sinterflow.bench [--no-cold] [--no-blocks] [--no-calibration] [--no-grainlearning] [--no-paper]
-    [--blocks-only] [--bed-only] [--no-bed] [--bed-time SECONDS] [--json FILE]`: every table of the README's speed
-    figures, measured in one run."""
+    [--blocks-only] [--bed-only] [--no-bed] [--bed-time SECONDS] [--bed-realisations K] [--json FILE]`: every
+    table of the README's speed figures, measured in one run."""
     argv = sys.argv[1:] if argv is None else argv
     json_path = Path(argv[argv.index("--json") + 1]) if "--json" in argv else Path("results") / "bench.json"
     load_before = os.getloadavg()
@@ -395,8 +395,12 @@ def main(argv: list[str] | None = None) -> int:
         if "--no-bed" not in argv and not only_blocks:
             from sinterflow.bed.bench import bench_bed
 
-            bed_time = float(argv[argv.index("--bed-time") + 1]) if "--bed-time" in argv else None
-            results.update(bench_bed(work) if bed_time is None else bench_bed(work, bed_time))
+            options = {}
+            if "--bed-time" in argv:
+                options["sintering_time"] = float(argv[argv.index("--bed-time") + 1])
+            if "--bed-realisations" in argv:
+                options["realisations"] = int(argv[argv.index("--bed-realisations") + 1])
+            results.update(bench_bed(work, **options))
     machine = {"cores": os.cpu_count(), "load_average_1min_before": load_before[0],
                "load_average_1min_after": os.getloadavg()[0]}
     print(f"machine: {machine['cores']} cores, 1-min load average {machine['load_average_1min_before']:.2f} before, "

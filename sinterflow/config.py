@@ -247,8 +247,11 @@ KEYS: tuple[Key, ...] = (
     Key("bed.max_deposition_time", "number", 0.5, "deposition gives up after this simulated time", "s",
         low=0.0, high=100.0, low_open=True),
     Key("bed.timestep_fraction", "number", 0.02, "sintering stage: Δt / tc of the smallest radius class (the "
-        "pairs' tc/50; a layer is not Δt-converged at tc/50 to tc/200: README, Powder beds)", "1", low=0.0,
+        "pairs' tc/50; its evidence, on a layer's statistics: README, Powder beds)", "1", low=0.0,
         high=0.1, low_open=True),
+    Key("bed.realisations", "integer", 1, "sintering runs of the settled layer: the layer itself and realisations "
+        "with every particle moved by 1e-9 m, for the spread of a chaotic layer (README, Powder beds)", low=1,
+        high=1000),
     Key("bed.friction", "number", None, "sliding friction coefficient (default: data/materials.yaml)",
         low=0.0, high=10.0),
     Key("bed.rolling_friction", "number", None, "rolling friction coefficient of rolling_friction cdt "

@@ -64,6 +64,8 @@ BAD = [
     ({"timestep_fraction": 0.0}, "bed.timestep_fraction", "outside"),
     ({"timestep_fraction": float("inf")}, "bed.timestep_fraction", "finite"),
     ({"timestep_fraction": 1e-300}, "bed.timestep_fraction", "engine steps"),
+    ({"realisations": 0}, "bed.realisations", "at least 1"),
+    ({"realisations": 1.5}, "bed.realisations", "integer"),
 ]
 
 
@@ -346,3 +348,112 @@ def test_the_sintering_stage_steps_at_the_beds_own_fraction_of_the_collision_tim
         assert plan.dt <= expected * tc * (1 + 1e-12)
         assert plan.dt > expected * tc * (1 - 1.0 / plan.steps_per_output) * (1 - 1e-12)
         assert math.isclose(plan.dt * plan.steps_per_output, cfg.output_interval, rel_tol=1e-12)
+
+
+def _final(out: Path) -> tuple[float, float]:
+    return column(out / "bed.csv", "packing_fraction")[-1], column(out / "bed.csv", "linear_shrinkage")[-1]
+
+
+@pytest.mark.engine
+@pytest.mark.slow
+def test_halving_the_time_step_leaves_the_layers_statistics_unchanged(reference_run, engine, tmp_path):
+    """A sintering layer is chaotic, so the time step is checked on its statistics: an ensemble of realisations of
+    the same settled layer (every particle moved by 1e-9 m) at tc/50 and at tc/100.  The ensemble means of the
+    final packing fraction and shrinkage agree within 3 standard errors of their difference, and that error is
+    small enough (<= 7e-3) for the check to see a bias of 2e-2.  Measured (12 + 12 runs, 1 s): packing fraction
+    0.6762 ± 0.0022 and 0.6818 ± 0.0025, shrinkage 0.166 ± 0.004 and 0.174 ± 0.003 (1.7 standard errors apart
+    each).  A single trajectory is not Δt-convergent: the perturbation alone moves the final packing fraction by
+    up to 2e-2 (README, "Powder beds")."""
+    from sinterflow.bed.ensemble import difference, ensemble, write_perturbed
+    from sinterflow.bed.pipeline import write_results
+    from sinterflow.bed.run import _sinter_layout, sinter
+
+    base, config, _ = reference_run
+    count = 12
+    finals = {}
+    for fraction in (0.02, 0.01):
+        data = yaml.safe_load(config.read_text())
+        data["bed"]["timestep_fraction"] = fraction
+        path = tmp_path / f"dt_{fraction}.yaml"
+        path.write_text(yaml.safe_dump(data))
+        plan = make_plan(load_config(path))
+        values = []
+        for seed in range(count):
+            if fraction == 0.02 and seed == 0:
+                values.append(_final(base / "a"))                      # the reference run is realisation 0
+                continue
+            out = tmp_path / f"r_{fraction}_{seed}"
+            out.mkdir()
+            write_perturbed(base / "a" / deck.SETTLED_DATA, out / deck.SETTLED_DATA, _sinter_layout(plan),
+                            plan.reference.density, seed)
+            info = {"ranks": 1, "sintering": sinter(plan, out, engine, ranks=1, timeout_s=600, resume_step=None,
+                                                    echo=None)}
+            write_results(plan, out, info, plot=False)
+            values.append(_final(out))
+        finals[fraction] = np.array(values)
+    for k, name in enumerate(("packing_fraction", "linear_shrinkage")):
+        coarse, fine = ensemble(finals[0.02][:, k]), ensemble(finals[0.01][:, k])
+        diff, se = difference(coarse, fine)
+        assert se <= 7e-3, (name, coarse, fine)
+        assert abs(diff) <= 3.0 * se, (name, diff, se, coarse, fine)
+        assert coarse["sd"] > 0.0                                        # the realisations differ (chaos)
+
+
+def test_a_perturbed_realisation_moves_every_particle_by_the_amplitude_and_keeps_the_reference(tmp_path):
+    from sinterflow.bed.ensemble import perturbed_layer, read_data_positions, write_perturbed
+
+    rng = np.random.default_rng(5)
+    positions = rng.uniform(0.0, 3e-4, size=(50, 3))
+    layout = deck.Layout(radii=np.full(50, RADIUS), types=np.ones(50, dtype=int), class_radii=np.array([RADIUS]),
+                         box=np.array([[0.0, 3e-4], [0.0, 3e-4], [0.0, 6e-4]]))
+    source = tmp_path / "settled.data"
+    source.write_text(deck.data_file(positions, layout, 1000.0, "settled layer"))
+    np.testing.assert_array_equal(read_data_positions(source), positions)
+    write_perturbed(source, tmp_path / "r0.data", layout, 1000.0, 0)
+    assert (tmp_path / "r0.data").read_text() == source.read_text()
+    write_perturbed(source, tmp_path / "r3.data", layout, 1000.0, 3)
+    moved = read_data_positions(tmp_path / "r3.data") - positions
+    np.testing.assert_allclose(np.linalg.norm(moved, axis=1), 1e-9, rtol=1e-6)
+    assert np.all(np.abs(moved.mean(axis=0)) < 5e-10)                    # random directions, no common drift
+    again = perturbed_layer(positions, 3)
+    np.testing.assert_array_equal(again, perturbed_layer(positions, 3))  # seeded
+    assert not np.array_equal(again, perturbed_layer(positions, 4))
+
+
+@pytest.mark.engine
+def test_realisations_give_each_run_and_the_ensembles_statistics(tmp_path, run_cli):
+    """bed.realisations: 3 sintering runs of the settled layer (the layer itself and 2 with every particle moved
+    by 1e-9 m): each has its bed.csv, realisations.csv gives their mean, sd and standard error per output, the
+    summary the final ones; then --resume of the finished run runs no engine and gives the same files."""
+    from sinterflow.bed.ensemble import read_data_positions
+    from sinterflow.bed.figures import read_bed_table
+
+    config = write_config(tmp_path / "ens.yaml", bed={"realisations": 3}, t_end=0.5)
+    out = tmp_path / "out"
+    result = run_cli("bed", str(config), "--output", str(out), timeout=600)
+    assert result.returncode == 0, result.stderr
+    assert "realisation 2 of 2" in result.stderr
+    tables = [read_bed_table(out / "bed.csv")] + [read_bed_table(out / "realisations" / f"r{k:03d}" / "bed.csv")
+                                                  for k in (1, 2)]
+    moved = read_data_positions(out / "realisations" / "r002" / deck.SETTLED_DATA) - \
+        read_data_positions(out / deck.SETTLED_DATA)
+    np.testing.assert_allclose(np.linalg.norm(moved, axis=1), 1e-9, rtol=1e-5)
+    phi = np.array([t["packing_fraction"] for t in tables])
+    np.testing.assert_allclose(phi[:, 0], phi[0, 0], rtol=1e-5)     # the same settled layer (to 1e-9 m)...
+    assert len({round(v, 9) for v in phi[:, -1]}) == 3               # ...sintered into three different layers
+    ens = read_bed_table(out / "realisations.csv")
+    np.testing.assert_allclose(ens["packing_fraction_mean"], phi.mean(axis=0), rtol=1e-9)
+    np.testing.assert_allclose(ens["packing_fraction_sd"], phi.std(axis=0, ddof=1), rtol=1e-6, atol=1e-12)
+    np.testing.assert_allclose(ens["packing_fraction_se"], phi.std(axis=0, ddof=1) / np.sqrt(3), rtol=1e-6,
+                               atol=1e-12)
+    assert "[s]" in (out / "realisations.csv").read_text().splitlines()[1]
+    summary = json.loads((out / "summary.json").read_text())
+    final = summary["realisations"]["final"]["packing_fraction"]
+    assert final["n"] == 3 and final["mean"] == pytest.approx(phi[:, -1].mean(), rel=1e-9)
+    assert (out / "figures" / "realisations.png").is_file()
+    assert json.loads((out / "realisations" / "r001" / "summary.json").read_text())["realisation"]["index"] == 1
+    before = (out / "realisations.csv").read_bytes()
+    again = run_cli("bed", str(config), "--output", str(out), "--resume", timeout=600)
+    assert again.returncode == 0, again.stderr
+    assert "sintering from" not in again.stderr and "depositing" not in again.stderr, again.stderr
+    assert (out / "realisations.csv").read_bytes() == before

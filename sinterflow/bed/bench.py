@@ -1,7 +1,10 @@
 """`make bench`, powder beds: a 1,000-particle PA12 layer (deposition + sintering) on 1 and 2 ranks, the time step
-with the evidence that halving it changes the final packing fraction by < 1e-3 (the same settled layer sintered
-with Δt and Δt/2), the measured particle-steps per second per core, and from them an ESTIMATE of a 1e6-particle
+with its evidence, the measured particle-steps per second per core, and from them an ESTIMATE of a 1e6-particle
 layer on a cluster.
+
+The time step's evidence: the same settled layer sintered with Δt and Δt/2 (one trajectory each), and, because a
+sintering layer is chaotic (sinterflow.bed.ensemble), BENCH_REALISATIONS realisations of it at each step (every
+particle moved by 1e-9 m), whose mean final packing fractions are compared with their standard errors.
 
 The sintering lasts BENCH_SINTERING_TIME = 3 s, the shipped layer's range: beyond it the fixed-radius law lets
 the spheres interpenetrate without conserving volume (README, "Powder beds"), the number of contacts grows
@@ -12,7 +15,6 @@ from __future__ import annotations
 
 import math
 import re
-import shutil
 import time
 from pathlib import Path
 
@@ -23,6 +25,7 @@ from sinterflow.paths import CONFIGS_DIR
 BENCH_PARTICLES = 1000
 BENCH_BOX_DIAMETERS = [10, 10]
 BENCH_SINTERING_TIME = 3.0         # s of sintering: the shipped layer's meaningful range (module docstring)
+BENCH_REALISATIONS = 4             # realisations of the settled layer at each time step
 CLUSTER_PARTICLES = 1_000_000
 CLUSTER_RANKS = 512
 _LOOP = re.compile(r"Loop time of ([0-9.eE+-]+) on (\d+) procs for (\d+) steps with (\d+) atoms")
@@ -64,8 +67,9 @@ def _contacts(output: Path) -> tuple[int, int]:
     return int(contacts[0]), int(contacts[-1])
 
 
-def _run(config: Path, output: Path, ranks: int, *, settled_from: Path | None = None) -> dict:
-    """One bed run (settled_from: sinter that run's settled layer instead of depositing a new one)."""
+def _run(config: Path, output: Path, ranks: int, *, settled_from: Path | None = None, realisation: int = 0) -> dict:
+    """One bed run (settled_from: sinter that run's settled layer, or its `realisation`, instead of depositing a
+    new one)."""
     from sinterflow.bed.pipeline import run_bed, write_results
     from sinterflow.bed.plan import make_plan
     from sinterflow.bed.run import sinter
@@ -82,7 +86,11 @@ def _run(config: Path, output: Path, ranks: int, *, settled_from: Path | None = 
         summary = run_bed(plan, output, engine, cfg_raw=cfg.raw, ranks=ranks, plot=False, echo=None)
         deposit_rate, deposit_s = loop_rate(output / "deposit" / "log.liggghts")
     else:
-        shutil.copy(settled_from / deck.SETTLED_DATA, output / deck.SETTLED_DATA)
+        from sinterflow.bed.ensemble import write_perturbed
+        from sinterflow.bed.run import _sinter_layout
+
+        write_perturbed(settled_from / deck.SETTLED_DATA, output / deck.SETTLED_DATA, _sinter_layout(plan),
+                        plan.reference.density, realisation)
         info = {"ranks": ranks, "sintering": sinter(plan, output, engine, ranks=ranks, timeout_s=cfg.timeout_s,
                                                     resume_step=None, echo=None)}
         summary = write_results(plan, output, info, plot=False)
@@ -96,15 +104,23 @@ def _run(config: Path, output: Path, ranks: int, *, settled_from: Path | None = 
             "final": summary["final_packing_fraction"], "contacts_first": first, "contacts_last": last}
 
 
-def bench_bed(work: Path, sintering_time: float = BENCH_SINTERING_TIME) -> dict[str, dict]:
+def bench_bed(work: Path, sintering_time: float = BENCH_SINTERING_TIME,
+              realisations: int = BENCH_REALISATIONS) -> dict[str, dict]:
     """The powder-bed rows of the benchmark table."""
+    from sinterflow.bed.ensemble import difference, ensemble
     from sinterflow.bed.jobs import REFERENCE_EFFICIENCY, emit_bed_job, estimate_wall_time
 
     config = _config(work, "layer", sintering_time)
+    half_config = _config(work, "half", sintering_time, timestep_scale=0.5)
     two = _run(config, work / "bed2", 2)
     one = _run(config, work / "bed1", 1)
-    half = _run(_config(work, "half", sintering_time, timestep_scale=0.5), work / "bed_half", 2,
-                settled_from=work / "bed2")
+    half = _run(half_config, work / "bed_half", 2, settled_from=work / "bed2")
+    finals: dict[str, list[float]] = {"dt": [two["final"]], "dt/2": [half["final"]]}
+    for k in range(1, realisations):
+        for name, path in (("dt", config), ("dt/2", half_config)):
+            tag = name.replace("/", "_")
+            finals[name].append(_run(path, work / f"bed_{tag}_r{k}", 2, settled_from=work / "bed2",
+                                     realisation=k)["final"])
     rows = {}
     for name, r in (("1 rank", one), ("2 ranks", two)):
         rows[f"bed 1,000 PA12 {sintering_time:g} s, {name}"] = {
@@ -116,6 +132,13 @@ def bench_bed(work: Path, sintering_time: float = BENCH_SINTERING_TIME) -> dict[
         "target": "|d packing| < 1e-3", "dt s": two["dt_s"], "dt/2 s": half["dt_s"],
         "final packing dt": two["final"], "final packing dt/2": half["final"],
         "difference": abs(two["final"] - half["final"])}
+    if realisations > 1:
+        coarse, fine = ensemble(finals["dt"]), ensemble(finals["dt/2"])
+        diff, se = difference(coarse, fine)
+        rows[f"bed dt halving, {realisations} realisations each"] = {
+            "target": "|d mean| < 1e-3 (and within its standard error)", "mean dt": coarse["mean"],
+            "sd dt": coarse["sd"], "mean dt/2": fine["mean"], "sd dt/2": fine["sd"], "difference": diff,
+            "its standard error": se, "finals dt": finals["dt"], "finals dt/2": finals["dt/2"]}
     rate = min(one["sintering_rate"], one["deposition_rate"])
     estimate = estimate_wall_time(CLUSTER_PARTICLES, one["steps"], rate, CLUSTER_RANKS, REFERENCE_EFFICIENCY)
     script = emit_bed_job("slurm", config=CONFIGS_DIR / "pa12_layer.yaml", output_dir=work / "cluster",

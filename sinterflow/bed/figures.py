@@ -459,3 +459,35 @@ def save_bed_figures(out_dir: str | Path, bed_table, contacts_by_time: Sequence,
         save(figure or snapshots_figure_matplotlib(snaps), "snapshots")
         written["renderer"] = [used]
     return written
+
+
+def realisations_figure(tables: Sequence[Mapping[str, np.ndarray]]):
+    """Packing fraction and linear shrinkage of every realisation against time, with the mean and ± 1 sd."""
+    fig, axes = plt.subplots(2, 1, figsize=(7, 6), dpi=120, sharex=True)
+    for ax, name, label in ((axes[0], "packing_fraction", "packing fraction φ [-]"),
+                            (axes[1], "linear_shrinkage", "linear shrinkage [-]")):
+        t = np.asarray(tables[0]["time_s"], dtype=float)
+        values = np.array([_column(table, name) for table in tables])
+        for k, row in enumerate(values):
+            ax.plot(t, row, "-", color="#9ecae1", lw=0.8, label="realisations" if k == 0 else None)
+        mean = values.mean(axis=0)
+        if len(values) > 1:
+            sd = values.std(axis=0, ddof=1)
+            ax.fill_between(t, mean - sd, mean + sd, color="grey", alpha=0.3, lw=0, label="mean ± 1 sd")
+        ax.plot(t, mean, "k-", lw=1.6, label=f"mean of {len(values)}")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[0].legend(loc="lower right", fontsize=8)
+    axes[1].set_xlabel("sintering time t [s]")
+    axes[0].set_title("realisations of the settled layer (every particle moved by 1e-9 m)", fontsize=9)
+    fig.tight_layout()
+    return fig
+
+
+def save_realisations_figure(out_dir: str | Path, tables: Sequence[Mapping[str, np.ndarray]],
+                             formats: Sequence[str] = ("png",)) -> list[str]:
+    """figures/realisations.png (and each other format of `formats`); returns the file names."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    return [p.name for p in save_all(realisations_figure(tables), out_dir / "realisations",
+                                     tuple(f for f in formats if f != "png"))]

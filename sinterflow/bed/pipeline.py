@@ -8,12 +8,22 @@ from pathlib import Path
 
 from sinterflow.bed import results as res
 from sinterflow.bed.plan import BedPlan
-from sinterflow.bed.run import _echo, gravity_text, merged_dumps, run_stages
+from sinterflow.bed.run import (
+    REALISATIONS_DIR,
+    _echo,
+    gravity_text,
+    merged_dumps,
+    realisation_dir,
+    run_stages,
+    sinter_realisation,
+)
 from sinterflow.bed.sizes import volume_quantiles
 from sinterflow.engine.profile import Engine
 from sinterflow.fileio import write_json
 
-RESULT_NAMES = ("bed.csv", "summary.json", "radii.csv", "bed_atoms.dump", "contacts", "vtk", "figures")
+RESULT_NAMES = ("bed.csv", "summary.json", "radii.csv", "bed_atoms.dump", "contacts", "vtk", "figures",
+                "realisations.csv", REALISATIONS_DIR)
+ENSEMBLE_CSV = "realisations.csv"
 
 
 def write_results(plan: BedPlan, output: Path, info: dict, *, figure_formats: tuple[str, ...] = ("png",),
@@ -84,10 +94,48 @@ def run_bed(plan: BedPlan, output: str | Path, engine: Engine, *, cfg_raw: dict,
         (output / name).unlink(missing_ok=True)          # a failed run leaves no earlier result behind
     info = run_stages(plan, output, engine, cfg_raw=cfg_raw, ranks=ranks, timeout_s=timeout_s, resume=resume,
                       echo=echo)
+    more = [sinter_realisation(plan, output, k, engine, ranks=ranks, timeout_s=timeout_s, resume=resume, echo=echo)
+            for k in range(1, plan.settings.realisations)]
     summary = write_results(plan, output, info, figure_formats=figure_formats, plot=plot)
+    if more:
+        summary["realisations"] = write_realisations(plan, output, info, more, figure_formats=figure_formats,
+                                                     plot=plot)
     summary.update({"wall_time_s": time.perf_counter() - started, "engine": engine.to_dict(),
                     "engine_hash": engine.hash, "config": {"file": config_file, "content": cfg_raw}})
     write_json(output / "summary.json", summary)
     return summary
 
 
+
+
+def write_realisations(plan: BedPlan, output: Path, info: dict, more: list[dict], *,
+                       figure_formats: tuple[str, ...] = ("png",), plot: bool = True) -> dict:
+    """Each realisation's results (realisations/rNNN: bed.csv, contacts, dumps, summary.json), realisations.csv
+    and figures/realisations.png; returns the summary's "realisations" entry."""
+    from sinterflow.bed.ensemble import PERTURBATION_M, ensemble, ensemble_table, write_ensemble_csv
+    from sinterflow.bed.figures import read_bed_table
+
+    tables = [read_bed_table(output / "bed.csv")]
+    for k, sintering in enumerate(more, start=1):
+        sub = realisation_dir(output, k)
+        sub_summary = write_results(plan, sub, {"ranks": info.get("ranks"), "sintering": sintering,
+                                                "resumed": info.get("resumed")}, plot=False)
+        sub_summary["realisation"] = {"index": k, "of": str(output / "settled.data"),
+                                      "every_particle_moved_m": PERTURBATION_M}
+        write_json(sub / "summary.json", sub_summary)
+        tables.append(read_bed_table(sub / "bed.csv"))
+    columns, rows = ensemble_table(tables)
+    write_ensemble_csv(output / ENSEMBLE_CSV, columns, rows)
+    figures: list[str] = []
+    if plot:
+        from sinterflow.bed.figures import save_realisations_figure
+
+        figures = save_realisations_figure(output / "figures", tables, figure_formats)
+    finals = {name: ensemble([float(t[name][-1]) for t in tables])
+              for name in ("packing_fraction", "linear_shrinkage", "neck_ratio_mean")}
+    return {"count": len(tables),
+            "what": f"the settled layer itself (realisation 0, bed.csv) and {len(more)} copies with every particle "
+                    f"moved by {PERTURBATION_M:g} m in a random direction (realisations/rNNN), each sintered "
+                    "alike: the spread of a chaotic layer's densification, and the standard error of its mean",
+            "final": finals, "files": {"table": ENSEMBLE_CSV, "directories": f"{REALISATIONS_DIR}/rNNN",
+                                       "figure": figures}}

@@ -7,6 +7,8 @@ Layout of the output directory:
   restart/            LIGGGHTS restart files of the sintering stage, bed.<step>.restart, one per output
   settled.data        the sintering stage's start: the settled layer, velocities zero
   plan.json           what was decided before the engine started (resume checks it is the same bed)
+  realisations/rNNN/  with bed.realisations > 1: realisation NNN of the settled layer (sinterflow.bed.ensemble),
+                      sintered as the layer itself is (settled.data, sinter/, restart/ and its own results)
 and the results of sinterflow.bed.results (bed.csv, contacts/, atoms/, radii.csv, figures, summary.json).
 
 Resume: the sintering stage continues from its last complete restart file (complete: the segment's log shows
@@ -36,6 +38,7 @@ from sinterflow.fileio import atomic_write_text, write_json
 
 DEPOSIT_DIR = "deposit"
 SINTER_DIR = "sinter"
+REALISATIONS_DIR = "realisations"
 PLAN_NAME = "plan.json"
 PROGRESS_EVERY_S = 5.0
 OVERLAP_LIMIT = 0.01          # settled overlaps must stay below 1 % of R (whatever stiffness the deposition uses)
@@ -341,3 +344,33 @@ def run_stages(plan: BedPlan, output: Path, engine: Engine, *, cfg_raw: dict, ra
     info["sintering"] = sinter(plan, output, engine, ranks=ranks, timeout_s=timeout_s, resume_step=resume_step,
                                echo=echo)
     return info
+
+
+def realisation_dir(output: Path, k: int) -> Path:
+    """The directory of realisation k >= 1 of the settled layer."""
+    return Path(output) / REALISATIONS_DIR / f"r{k:03d}"
+
+
+def sinter_realisation(plan: BedPlan, output: Path, k: int, engine: Engine, *, ranks: int, timeout_s: float,
+                       resume: bool, echo: Callable[[str], None] | None = _echo) -> dict:
+    """Sinter realisation k >= 1 of output's settled layer in realisation_dir (with resume: from its last complete
+    restart file, or not at all when it is complete)."""
+    from sinterflow.bed.ensemble import PERTURBATION_M, write_perturbed
+
+    sub = realisation_dir(output, k)
+    sub.mkdir(parents=True, exist_ok=True)
+    steps = complete_restart_steps(sub, plan) if resume and (sub / deck.SETTLED_DATA).is_file() else []
+    resume_step = steps[-1] if steps else None
+    if resume_step is None:
+        for segment in _segments(sub):             # an earlier attempt left nothing to continue from
+            for name in (deck.SINTER_DECK, deck.CONTACT_DUMP, deck.ATOM_DUMP, LOG_NAME):
+                (segment / name).unlink(missing_ok=True)
+        write_perturbed(output / deck.SETTLED_DATA, sub / deck.SETTLED_DATA, _sinter_layout(plan),
+                        plan.reference.density, k)
+    elif resume_step >= plan.final_step:
+        return {"segment": None, "first_step": resume_step, "engine_wall_time_s": 0.0}
+    if echo:
+        where = "its start" if resume_step is None else f"its restart at t = {resume_step * plan.dt:.4g} s"
+        echo(f"[bed] realisation {k} of {plan.settings.realisations - 1} (every particle moved by "
+             f"{PERTURBATION_M:g} m), sintering from {where} ...")
+    return sinter(plan, sub, engine, ranks=ranks, timeout_s=timeout_s, resume_step=resume_step, echo=echo)

@@ -15,8 +15,8 @@ from sinterflow.errors import ConfigError
 
 # keys read here by their declared type (KEYS), the blocks (sizes, box, box_diameters) aside
 _SCALARS = ("particles", "height", "seed", "radius_classes", "gravity", "sintering_gravity", "initial_fraction",
-            "settle_energy", "max_deposition_time", "timestep_fraction", "friction", "rolling_friction",
-            "deposition_youngs_modulus", "target_packing", "sampling_margin", "renderer")
+            "settle_energy", "max_deposition_time", "timestep_fraction", "realisations", "friction",
+            "rolling_friction", "deposition_youngs_modulus", "target_packing", "sampling_margin", "renderer")
 
 
 @dataclass(frozen=True)
@@ -37,6 +37,7 @@ class BedSettings:
     settle_energy: float                       # KE per particle / (m g R) of the D50 particle [-]
     max_deposition_time: float                 # [s]
     timestep_fraction: float                   # sintering Δt / tc of the smallest radius class [-]
+    realisations: int                          # sintering runs of the settled layer (sinterflow.bed.ensemble)
     friction: float
     rolling_friction: float
     tangential_ratio: float                    # kt / k1 of the sintering stage
@@ -95,6 +96,7 @@ def read_bed(sec, path: Path) -> BedSettings:
         gravity=values["gravity"], sintering_gravity=values["sintering_gravity"],
         initial_fraction=values["initial_fraction"], settle_energy=values["settle_energy"],
         max_deposition_time=values["max_deposition_time"], timestep_fraction=values["timestep_fraction"],
+        realisations=int(values["realisations"]),
         friction=contact["friction_coefficient"] if values["friction"] is None else values["friction"],
         rolling_friction=(contact["rolling_friction"] if values["rolling_friction"] is None
                           else values["rolling_friction"]),

@@ -457,3 +457,40 @@ def test_realisations_give_each_run_and_the_ensembles_statistics(tmp_path, run_c
     assert again.returncode == 0, again.stderr
     assert "sintering from" not in again.stderr and "depositing" not in again.stderr, again.stderr
     assert (out / "realisations.csv").read_bytes() == before
+
+
+@pytest.mark.engine
+def test_kill_in_a_realisation_and_resume_continues_it(tmp_path):
+    """kill -9 while realisation 1 sinters, then --resume: the layer itself is not run again, realisation 1
+    continues from its last complete restart file, and its bed.csv equals an uninterrupted one within the
+    restart's round-off (as for the layer itself)."""
+    from sinterflow.bed.figures import read_bed_table
+
+    config = write_config(tmp_path / "ens.yaml", bed={"realisations": 2}, t_end=1.0)
+    out = tmp_path / "killed"
+    command = [sys.executable, "-m", "sinterflow.cli", "bed", str(config), "--output", str(out)]
+    proc = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    plan = make_plan(load_config(config))
+    log = out / "realisations" / "r001" / "sinter" / "segment_01" / "log.liggghts"
+    deadline = time.monotonic() + 300
+    while time.monotonic() < deadline and not (
+            log.is_file() and any(step >= plan.steps_per_output
+                                  for step, _ in deck.thermo_rows(log.read_text(errors="replace")))):
+        time.sleep(0.01)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert not (out / "summary.json").exists() and not (out / "realisations.csv").exists()
+    layer_log = (out / "sinter" / "segment_01" / "log.liggghts").read_bytes()
+    resumed = subprocess.run([*command, "--resume"], capture_output=True, text=True, timeout=600)
+    assert resumed.returncode == 0, resumed.stderr
+    assert "realisation 1 of 1" in resumed.stderr and "its restart at t =" in resumed.stderr, resumed.stderr
+    assert (out / "sinter" / "segment_01" / "log.liggghts").read_bytes() == layer_log    # not run again
+    assert not (out / "sinter" / "segment_02").exists()
+    whole = tmp_path / "whole"
+    subprocess.run([sys.executable, "-m", "sinterflow.cli", "bed", str(config), "--output", str(whole)],
+                   capture_output=True, text=True, timeout=600, check=True)
+    a = read_bed_table(whole / "realisations" / "r001" / "bed.csv")
+    b = read_bed_table(out / "realisations" / "r001" / "bed.csv")
+    np.testing.assert_array_equal(a["packing_fraction"][:2], b["packing_fraction"][:2])
+    for name in ("packing_fraction", "linear_shrinkage", "neck_ratio_mean"):
+        np.testing.assert_allclose(b[name], a[name], rtol=1e-3, atol=1e-12)

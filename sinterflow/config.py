@@ -246,8 +246,8 @@ KEYS: tuple[Key, ...] = (
         "m g R of the D50 particle", low=0.0, low_open=True),
     Key("bed.max_deposition_time", "number", 0.5, "deposition gives up after this simulated time", "s",
         low=0.0, high=100.0, low_open=True),
-    Key("bed.timestep_fraction", "number", 0.02, "sintering stage: Δt / tc of the smallest radius class (the "
-        "pairs' tc/50; its evidence, on a layer's statistics: README, Powder beds)", "1", low=0.0,
+    Key("bed.timestep_fraction", "number", 0.01, "sintering stage: Δt / tc of the smallest radius class (tc/100, "
+        "half the pairs' step; its evidence, on a layer's statistics: README, Powder beds)", "1", low=0.0,
         high=0.1, low_open=True),
     Key("bed.realisations", "integer", 1, "sintering runs of the settled layer: the layer itself and realisations "
         "with every particle moved by 1e-9 m, for the spread of a chaotic layer (README, Powder beds)", low=1,

@@ -156,25 +156,46 @@ def test_same_seed_gives_the_same_layer_bit_for_bit(reference_run, engine):
 
 
 @pytest.mark.engine
-def test_gravity_enters_the_sintering_stage_in_the_model_force_units(reference_run, engine):
+def test_gravity_enters_the_sintering_stage_in_the_model_force_units(reference_run, engine, tmp_path):
     """Gravity on and off: the densification rate differs by about the physical ratio of gravity to sintering
-    stress (rho g h against gamma/R: ~1e-3 for this 0.25 mm layer), not by orders of magnitude."""
+    stress (rho g h against gamma/R: ~1e-3 for this 0.25 mm layer), not by orders of magnitude.
+
+    One trajectory each, from the same settled layer, at tc/50: there the two runs stay on one trajectory (measured
+    0.07 % in shrinkage, 0.02 % in packing-fraction gain).  At tc/100 and tc/200 gravity's 3e-4 share of the contact
+    forces flips an early rearrangement, and the difference (2.3 %, 1.6 %) is the spread between realisations of
+    a chaotic layer, which says nothing about gravity (README, "Powder beds", time step)."""
     base, config, summary = reference_run
-    data = yaml.safe_load(config.read_text())
-    data["bed"]["sintering_gravity"] = False
-    off = base / "off.yaml"
-    off.write_text(yaml.safe_dump(data))
-    run(off, base / "off", engine)
-    # measured: 0.07 % (shrinkage) and 0.02 % (packing-fraction gain)
+    runs = {}
+    for name, gravity in (("on", True), ("off", False)):
+        data = yaml.safe_load(config.read_text())
+        data["bed"].update({"sintering_gravity": gravity, "timestep_fraction": 0.02})
+        path = tmp_path / f"{name}.yaml"
+        path.write_text(yaml.safe_dump(data))
+        runs[name] = _sinter_settled(path, base / "a" / deck.SETTLED_DATA, tmp_path / name, engine)
     for name, tolerance in (("linear_shrinkage", 0.01), ("packing_fraction", 0.01)):
-        on = column(base / "a" / "bed.csv", name)
-        off = column(base / "off" / "bed.csv", name)
+        on = column(runs["on"] / "bed.csv", name)
+        off = column(runs["off"] / "bed.csv", name)
         on_rate, off_rate = on[-1] - on[0], off[-1] - off[0]
         assert on_rate > 0.02
         assert abs(on_rate - off_rate) / on_rate <= tolerance, (name, on_rate, off_rate)
     # the force scale: g s with s = Fa / (pi gamma D)
     s = summary["force_scale"]["s"]
     assert 5e-7 < s < 5e-6 and summary["force_scale"]["sintering_gravity_m_s2"] == pytest.approx(9.81 * s)
+
+
+def _sinter_settled(config: Path, settled: Path, out: Path, engine, *, ranks: int = 1, seed: int = 0) -> Path:
+    """Sinter realisation `seed` of a settled layer with the config's plan into out (no deposition)."""
+    from sinterflow.bed.ensemble import write_perturbed
+    from sinterflow.bed.pipeline import write_results
+    from sinterflow.bed.run import _sinter_layout, sinter
+
+    plan = make_plan(load_config(config))
+    out.mkdir(parents=True)
+    write_perturbed(settled, out / deck.SETTLED_DATA, _sinter_layout(plan), plan.reference.density, seed)
+    info = {"ranks": ranks, "sintering": sinter(plan, out, engine, ranks=ranks, timeout_s=600, resume_step=None,
+                                                echo=None)}
+    write_results(plan, out, info, plot=False)
+    return out
 
 
 @pytest.mark.engine
@@ -334,11 +355,11 @@ def test_bed_refuses_a_calibration_of_another_law_before_the_engine_starts(tmp_p
 
 
 def test_the_sintering_stage_steps_at_the_beds_own_fraction_of_the_collision_time(tmp_path):
-    """Δt of a bed's sintering stage: at most bed.timestep_fraction (tc/50 by default) of the smallest radius
+    """Δt of a bed's sintering stage: at most bed.timestep_fraction (tc/100 by default) of the smallest radius
     class's collision time; outputs on exact steps."""
     import math
 
-    for fraction, expected in ((None, 0.02), (0.005, 0.005)):
+    for fraction, expected in ((None, 0.01), (0.005, 0.005)):
         bed = {"sizes": {"kind": "lognormal", "d50": 64.2e-6, "gsd": 1.25}, "particles": 50}
         if fraction is not None:
             bed["timestep_fraction"] = fraction
@@ -357,42 +378,31 @@ def _final(out: Path) -> tuple[float, float]:
 @pytest.mark.engine
 @pytest.mark.slow
 def test_halving_the_time_step_leaves_the_layers_statistics_unchanged(reference_run, engine, tmp_path):
-    """A sintering layer is chaotic, so the time step is checked on its statistics: an ensemble of realisations of
-    the same settled layer (every particle moved by 1e-9 m) at tc/50 and at tc/100.  The ensemble means of the
-    final packing fraction and shrinkage agree within 3 standard errors of their difference, and that error is
-    small enough (<= 7e-3) for the check to see a bias of 2e-2.  Measured (12 + 12 runs, 1 s): packing fraction
-    0.6762 ± 0.0022 and 0.6818 ± 0.0025, shrinkage 0.166 ± 0.004 and 0.174 ± 0.003 (1.7 standard errors apart
-    each).  A single trajectory is not Δt-convergent: the perturbation alone moves the final packing fraction by
-    up to 2e-2 (README, "Powder beds")."""
-    from sinterflow.bed.ensemble import difference, ensemble, write_perturbed
-    from sinterflow.bed.pipeline import write_results
-    from sinterflow.bed.run import _sinter_layout, sinter
+    """A sintering layer is chaotic, so the time step is checked on its statistics: 12 realisations of the same
+    settled layer (every particle moved by 1e-9 m) at the default tc/100 and 12 at tc/200.  The ensemble means of
+    the final packing fraction and shrinkage agree within 3 standard errors of their difference, and that error is
+    small enough (<= 7e-3) for the check to see a bias of 2e-2.  Measured (1 s): packing fraction 0.6818 ± 0.0025
+    and 0.6771 ± 0.0044, shrinkage 0.174 ± 0.003 and 0.170 ± 0.004 (mean ± standard error; about one standard
+    error apart).  A single trajectory is not Δt-convergent: the perturbation alone moves the final packing
+    fraction by up to 2e-2 (README, "Powder beds")."""
+    from sinterflow.bed.ensemble import difference, ensemble
 
     base, config, _ = reference_run
     count = 12
     finals = {}
-    for fraction in (0.02, 0.01):
+    for fraction in (0.01, 0.005):
         data = yaml.safe_load(config.read_text())
         data["bed"]["timestep_fraction"] = fraction
         path = tmp_path / f"dt_{fraction}.yaml"
         path.write_text(yaml.safe_dump(data))
-        plan = make_plan(load_config(path))
-        values = []
-        for seed in range(count):
-            if fraction == 0.02 and seed == 0:
-                values.append(_final(base / "a"))                      # the reference run is realisation 0
-                continue
-            out = tmp_path / f"r_{fraction}_{seed}"
-            out.mkdir()
-            write_perturbed(base / "a" / deck.SETTLED_DATA, out / deck.SETTLED_DATA, _sinter_layout(plan),
-                            plan.reference.density, seed)
-            info = {"ranks": 1, "sintering": sinter(plan, out, engine, ranks=1, timeout_s=600, resume_step=None,
-                                                    echo=None)}
-            write_results(plan, out, info, plot=False)
+        values = [_final(base / "a")] if fraction == 0.01 else []         # the reference run is realisation 0
+        for seed in range(len(values), count):
+            out = _sinter_settled(path, base / "a" / deck.SETTLED_DATA, tmp_path / f"r_{fraction}_{seed}", engine,
+                                  seed=seed)
             values.append(_final(out))
         finals[fraction] = np.array(values)
     for k, name in enumerate(("packing_fraction", "linear_shrinkage")):
-        coarse, fine = ensemble(finals[0.02][:, k]), ensemble(finals[0.01][:, k])
+        coarse, fine = ensemble(finals[0.01][:, k]), ensemble(finals[0.005][:, k])
         diff, se = difference(coarse, fine)
         assert se <= 7e-3, (name, coarse, fine)
         assert abs(diff) <= 3.0 * se, (name, diff, se, coarse, fine)

@@ -148,7 +148,8 @@ def make_plan(cfg: Config, *, fluidity: float | None = None, separation_distance
     factory = cfg.pair_for_radii(fluidity=fluidity, separation_distance=separation_distance,
                                  formulation=formulation)
     matrix = [[factory(float(a), float(b)) for b in class_radii] for a in class_radii]
-    # the bed's own fraction of tc (bed.timestep_fraction; tc/50 by default, as the pairs: README, Powder beds),
+    # the bed's own fraction of tc (bed.timestep_fraction; tc/100 by default, half the pairs' step: README,
+    # Powder beds),
     # checked as a pair's run is (steps bounded, outputs no finer than a step)
     matrix = [[p.with_values(timestep_fraction=s.timestep_fraction) for p in row] for row in matrix]
     smallest = matrix[0][0]

@@ -291,7 +291,7 @@ def merged_dumps(output: Path, plan: BedPlan) -> tuple[list[np.ndarray], list[np
             raise EngineError(f"The sintering stage lost particles: {len(block)} of the {count} remain at "
                               f"t = {k * plan.output_interval:g} s (they left the box through the plate or the "
                               "top: the layer became unstable).", run_dir=output / SINTER_DIR,
-                              fix="lower bed.timestep_fraction (the default 0.02, tc/50, is stable) and read the "
+                              fix="lower bed.timestep_fraction (the default 0.01, tc/100, is stable) and read the "
                                   "segment's log.")
     return atoms, contacts  # type: ignore[return-value]
 

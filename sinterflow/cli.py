@@ -610,6 +610,12 @@ def bed(config: Path, output: Path, ranks: int, resume: bool, calibration_dir: P
                f" settled -> {summary['final_packing_fraction']:.4f} at t = {summary['t_end_s']:.4g} s, shrinkage "
                f"{100 * summary['final_linear_shrinkage']:.3g} %, mean a/R {summary['final_neck_ratio_mean']:.4f}, "
                f"{summary['wall_time_s']:.1f} s on {ranks} rank(s)")
+    ensemble = summary.get("realisations")
+    if ensemble:
+        phi = ensemble["final"]["packing_fraction"]
+        click.echo(f"{output}: {phi['n']} realisations of the settled layer: final packing fraction "
+                   f"{phi['mean']:.4f} ± {phi['se']:.2g} (standard error; spread sd {phi['sd']:.2g}), "
+                   f"in realisations.csv")
 
 
 if __name__ == "__main__":

@@ -443,6 +443,7 @@ def test_realisations_give_each_run_and_the_ensembles_statistics(tmp_path, run_c
     result = run_cli("bed", str(config), "--output", str(out), timeout=600)
     assert result.returncode == 0, result.stderr
     assert "realisation 2 of 2" in result.stderr
+    assert "3 realisations of the settled layer: final packing fraction" in result.stdout, result.stdout
     tables = [read_bed_table(out / "bed.csv")] + [read_bed_table(out / "realisations" / f"r{k:03d}" / "bed.csv")
                                                   for k in (1, 2)]
     moved = read_data_positions(out / "realisations" / "r002" / deck.SETTLED_DATA) - \

@@ -425,6 +425,16 @@ def test_a_perturbed_realisation_moves_every_particle_by_the_amplitude_and_keeps
     moved = read_data_positions(tmp_path / "r3.data") - positions
     np.testing.assert_allclose(np.linalg.norm(moved, axis=1), 1e-9, rtol=1e-6)
     assert np.all(np.abs(moved.mean(axis=0)) < 5e-10)                    # random directions, no common drift
+    from sinterflow.errors import OutputError
+
+    for bad in (b"\xff\xfe not a data file", b"", source.read_bytes().replace(b"Atoms", b"Atomz"),
+                source.read_bytes().rsplit(b"\n", 2)[0] + b"\n",                     # a particle short
+                source.read_bytes().replace(b" 1000 ", b" 1000 inf ", 1)):
+        broken = tmp_path / "broken.data"
+        broken.write_bytes(bad)
+        with pytest.raises(OutputError, match="broken.data"):
+            write_perturbed(broken, tmp_path / "never.data", layout, 1000.0, 1)
+        assert not (tmp_path / "never.data").exists()
     again = perturbed_layer(positions, 3)
     np.testing.assert_array_equal(again, perturbed_layer(positions, 3))  # seeded
     assert not np.array_equal(again, perturbed_layer(positions, 4))

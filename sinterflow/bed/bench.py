@@ -129,7 +129,8 @@ def bench_bed(work: Path, sintering_time: float = BENCH_SINTERING_TIME,
             "deposit p-steps/s/core": r["deposition_rate"], "packing settled": r["settled"],
             "packing final": r["final"], "contacts first": r["contacts_first"], "contacts last": r["contacts_last"]}
     rows["bed dt halving (same settled layer)"] = {
-        "target": "|d packing| < 1e-3", "dt s": two["dt_s"], "dt/2 s": half["dt_s"],
+        "target": "one trajectory (chaotic: the realisations row is the test)", "dt s": two["dt_s"],
+        "dt/2 s": half["dt_s"],
         "final packing dt": two["final"], "final packing dt/2": half["final"],
         "difference": abs(two["final"] - half["final"])}
     if realisations > 1:

@@ -17,25 +17,40 @@ from pathlib import Path
 import numpy as np
 
 from sinterflow.decks import bed as deck
+from sinterflow.errors import OutputError
 from sinterflow.fileio import atomic_write_text
 
 PERTURBATION_M = 1e-9      # m: the displacement of every particle of a perturbed realisation
 
 
-def read_data_positions(path: Path) -> np.ndarray:
-    """The positions [m] (N x 3, in id order) of a data file that sinterflow wrote (deck.data_file)."""
-    lines = Path(path).read_text().splitlines()
-    start = lines.index("Atoms") + 2
-    rows = []
-    for line in lines[start:]:
-        fields = line.split()
-        if len(fields) < 7:
-            break
-        rows.append((int(fields[0]), float(fields[4]), float(fields[5]), float(fields[6])))
+def read_data_positions(path: Path, count: int | None = None) -> np.ndarray:
+    """The positions [m] (N x 3, in id order) of a data file that sinterflow wrote (deck.data_file); an
+    OutputError naming the file when it is not one (or, with count, holds another number of particles)."""
+    path = Path(path)
+    try:
+        lines = path.read_text().splitlines()
+        start = lines.index("Atoms") + 2
+        rows = []
+        for line in lines[start:]:
+            fields = line.split()
+            if len(fields) < 7:
+                break
+            rows.append((int(fields[0]), float(fields[4]), float(fields[5]), float(fields[6])))
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise OutputError(f"{path} is not a settled layer that sinterflow wrote ({type(exc).__name__}).",
+                          fix=_DATA_FIX) from None
     rows.sort()
-    if [r[0] for r in rows] != list(range(1, len(rows) + 1)):
-        raise ValueError(f"{path}: the atom ids are not 1..{len(rows)}")
-    return np.array([r[1:] for r in rows], dtype=float)
+    ids = [r[0] for r in rows]
+    positions = np.array([r[1:] for r in rows], dtype=float).reshape(-1, 3)
+    if ids != list(range(1, len(rows) + 1)) or (count is not None and len(rows) != count) \
+            or not np.all(np.isfinite(positions)):
+        raise OutputError(f"{path} does not hold the layer's {count or 'numbered'} particles with finite "
+                          f"positions (it has {len(rows)}).", fix=_DATA_FIX)
+    return positions
+
+
+_DATA_FIX = ("delete it and run again with --resume (the deposition is run again: it is deterministic), or run "
+             "into a new --output.")
 
 
 def perturbed_layer(positions: np.ndarray, seed: int, amplitude: float = PERTURBATION_M) -> np.ndarray:
@@ -53,7 +68,7 @@ def perturbed_layer(positions: np.ndarray, seed: int, amplitude: float = PERTURB
 def write_perturbed(source: Path, target: Path, layout: deck.Layout, density: float, seed: int,
                     amplitude: float = PERTURBATION_M) -> None:
     """Write realisation `seed` of the settled layer `source` (a settled.data) to `target`."""
-    positions = perturbed_layer(read_data_positions(source), seed, amplitude)
+    positions = perturbed_layer(read_data_positions(source, len(layout.radii)), seed, amplitude)
     title = "settled layer" if seed == 0 else \
         f"settled layer, realisation {seed} (every particle moved {amplitude:g} m)"
     atomic_write_text(Path(target), deck.data_file(positions, layout, density, title))

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import functools
+import gc
 import json
 import math
 import os
@@ -14,6 +16,12 @@ from pathlib import Path
 import click
 
 from sinterflow.errors import SinterflowError
+
+# At exit Python's finalisation runs full cyclic collections over every object the imports made (numpy, matplotlib,
+# click...): measured 0.15-0.2 s at the end of a calibration and about 0.04 s at the end of a pair, on the critical
+# path of every command.  Frozen objects are left out of those collections.  sinterflow's writers close their files
+# themselves, the other exit handlers (registered later) run before this one, and the memory goes back with the process.
+atexit.register(gc.freeze)
 
 
 class Terminated(KeyboardInterrupt):

@@ -16,7 +16,6 @@ from __future__ import annotations
 import fcntl
 import json
 import os
-import socket
 import time
 from collections.abc import Iterable
 from pathlib import Path
@@ -55,13 +54,13 @@ def process_start_ticks(pid: int) -> int | None:
 
 def holder_record() -> dict:
     """What a lock file records about its holder (this process)."""
-    return {"pid": os.getpid(), "host": socket.gethostname(), "start_ticks": process_start_ticks(os.getpid()),
+    return {"pid": os.getpid(), "host": os.uname().nodename, "start_ticks": process_start_ticks(os.getpid()),
             "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
 
 
 def holder_alive(record: dict) -> bool | None:
     """True/False when the recorded holder runs on this host (pid and start time match), None if unknown."""
-    if (record.get("host") != socket.gethostname() or not isinstance(record.get("pid"), int)
+    if (record.get("host") != os.uname().nodename or not isinstance(record.get("pid"), int)
             or not Path("/proc/self/stat").is_file()):
         return None
     ticks = process_start_ticks(record["pid"])

@@ -18,7 +18,6 @@ import re
 import shutil
 import subprocess
 import sys
-import tarfile
 import time
 from dataclasses import dataclass
 from functools import lru_cache
@@ -272,6 +271,8 @@ def resolve_source(source: Path | None, home: Path) -> Source:
             raise BuildError(f"--source {source} is a directory without src/lammps.cpp. Fix: point it at the "
                              "top of an unpacked LIGGGHTS 3.8.0 tree.")
         return Source(source, sha256_tree(source))
+    import tarfile  # here, not at the top: a run that finds its cached engine never reads a tarball
+
     if not tarfile.is_tarfile(source):
         raise BuildError(f"--source {source} is neither a tar archive nor a directory. Fix: give the path of "
                          "Debian's liggghts orig tarball (liggghts_3.8.0+repack1.orig.tar.xz) or of an unpacked "
@@ -308,6 +309,8 @@ def check_source_tree(source: Source) -> None:
     """Raise BuildError unless a tarball holds exactly one LIGGGHTS tree (top/src/lammps.cpp) and reads to its end."""
     if source.path.is_dir():
         return
+    import tarfile
+
     try:
         with tarfile.open(source.path) as archive:
             names = archive.getnames()  # reads the whole archive: a truncated or corrupt one fails here
@@ -355,6 +358,8 @@ def _unpack(source: Source, work: Path) -> Path:
         tree = work / source.path.name
         shutil.copytree(source.path, tree, ignore=shutil.ignore_patterns("Obj_*", "lmp_*", "*.o"))
         return tree
+    import tarfile
+
     with tarfile.open(source.path) as archive:
         archive.extractall(work, filter="data")
     tops = [p for p in work.iterdir() if (p / "src" / "lammps.cpp").is_file()]

@@ -9,7 +9,6 @@ import re
 import select
 import shutil
 import signal
-import socket
 import subprocess
 import time
 from collections.abc import Sequence
@@ -185,7 +184,7 @@ def _die_with_parent(parent: int):
 def _record_launch(run_dir: Path, pid: int, deck_name: str, outputs: Sequence[str]) -> None:
     from sinterflow.locking import process_start_ticks
 
-    write_json(run_dir / LAUNCH_NAME, {"pid": pid, "host": socket.gethostname(),
+    write_json(run_dir / LAUNCH_NAME, {"pid": pid, "host": os.uname().nodename,
                                        "start_ticks": process_start_ticks(pid), "deck": deck_name,
                                        "files": [deck_name, LOG_NAME, SCREEN_NAME, *outputs]})
 
@@ -204,7 +203,7 @@ def stop_orphan(run_dir: Path, wait_s: float = 10.0) -> None:
 
     record = _read_launch(run_dir)
     pid = record.get("pid")
-    if not isinstance(pid, int) or record.get("host") != socket.gethostname():
+    if not isinstance(pid, int) or record.get("host") != os.uname().nodename:
         return
     ticks = process_start_ticks(pid)
     if ticks is None or ticks != record.get("start_ticks"):

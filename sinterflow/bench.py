@@ -46,7 +46,8 @@ def _spread(values: list[float]) -> str:
 
 def bench_simulate(work: Path, repeats: int = 7) -> dict:
     """One 20 s PA12 pair through `sinterflow simulate` (PNG included, and --no-plot) against the plain engine
-    launch of the same deck (the binary alone, no Python): medians of interleaved repeats."""
+    launch of the same deck (the binary alone, no Python) and against the floor of the design (Python started with
+    the packages the command line imports first): medians of interleaved repeats."""
     from sinterflow.engine.profile import find_engine
 
     engine = find_engine()
@@ -55,8 +56,13 @@ def bench_simulate(work: Path, repeats: int = 7) -> dict:
     # modules afresh in every process); one untimed run writes it
     env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
     _timed(["sinterflow", "simulate", config, "--output", str(work / "simulate-warm")], env)
-    walls, cpus, bare, plain = [], [], [], []
+    walls, cpus, bare, plain, floor, start = [], [], [], [], [], []
+    # the floor of a pair run within the design: this interpreter started with the four packages a pair run
+    # imports (click for the command line, PyYAML for the config, numpy, Jinja2 for the deck), nothing run
+    imports = [sys.executable, "-c", "import numpy, yaml, click, jinja2"]
     for k in range(repeats):
+        floor.append(_timed(imports, env)[0])
+        start.append(_timed([sys.executable, "-c", "pass"], env)[0])
         wall, cpu, _ = _timed_cpu(["sinterflow", "simulate", config, "--output", str(work / f"simulate{k}")], env)
         walls.append(wall)
         cpus.append(cpu)
@@ -73,6 +79,9 @@ def bench_simulate(work: Path, repeats: int = 7) -> dict:
             "no_plot_spread": _spread(bare), "plain_engine_s": float(np.median(plain)),
             "wall_vs_plain_engine": float(np.median(walls) / np.median(plain)),
             "no_plot_vs_plain_engine": float(np.median(bare) / np.median(plain)),
+            "python_start_s": float(np.median(start)),
+            "floor_python_numpy_yaml_click_jinja2_s": float(np.median(floor)),
+            "floor_plus_plain_engine_s": float(np.median(floor) + np.median(plain)),
             "steps": summary["engine_steps"],
             "at_rest_from_s": (summary.get("unchanging") or {}).get("from_s"),
             "bytecode_cache": "on (PYTHONDONTWRITEBYTECODE unset for these runs)"}

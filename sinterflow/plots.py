@@ -11,6 +11,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from sinterflow.fileio import save_figure  # noqa: E402
+from sinterflow.ticklabels import use_plain_log_labels  # noqa: E402
+
+use_plain_log_labels()  # log-axis labels as plain text, not mathtext (ticklabels: about a third of a figure's time)
 
 
 def weighted_quantiles(values, weights, quantiles):

@@ -9,8 +9,10 @@ font where matplotlib is installed.  PDF and SVG (`--figure-format`) are drawn b
 
 from __future__ import annotations
 
-import io
+import functools
 import math
+import struct
+import zlib
 from pathlib import Path
 
 from PIL import Image, ImageDraw, ImageFont
@@ -34,13 +36,19 @@ def _blend(colour: str, alpha: float) -> tuple[int, int, int]:
     return tuple(round(alpha * c + (1 - alpha) * 255) for c in rgb)  # type: ignore[return-value]
 
 
+def _over(colour: tuple[int, int, int], under: tuple[int, int, int], alpha: float = 0.3) -> tuple[int, int, int]:
+    """colour at alpha over the colour under it."""
+    return tuple(round(alpha * c + (1 - alpha) * u) for c, u in zip(colour, under))  # type: ignore[return-value]
+
+
 def _px(points: float) -> int:
     """Points (1/72 in) to pixels of the drawing (at SCALE times the PNG's resolution)."""
     return max(1, round(points * DPI / 72 * SCALE))
 
 
-def _font(points: float):
-    size = _px(points)
+@functools.lru_cache(maxsize=1)
+def _font_path() -> str | None:
+    """matplotlib's DejaVu Sans (found once per process, without importing matplotlib), or None."""
     try:
         import importlib.util
 
@@ -48,10 +56,43 @@ def _font(points: float):
         if spec is not None and spec.submodule_search_locations:
             path = Path(list(spec.submodule_search_locations)[0]) / "mpl-data" / "fonts" / "ttf" / "DejaVuSans.ttf"
             if path.is_file():
-                return ImageFont.truetype(str(path), size)
-    except (OSError, ImportError, ValueError):
+                return str(path)
+    except (ImportError, ValueError):
         pass
+    return None
+
+
+def _font(points: float):
+    size = _px(points)
+    path = _font_path()
+    if path is not None:
+        try:
+            return ImageFont.truetype(path, size)
+        except OSError:
+            pass
     return ImageFont.load_default(size)
+
+
+def _png_bytes(image: Image.Image) -> bytes:
+    """An RGB image as PNG (8-bit RGB, no filter, zlib level 1, pHYs at DPI).
+
+    Pillow's encoder filters each row adaptively, which took 14-18 ms for the 840 x 540 curve at any compression
+    level; rows without a filter, compressed at level 1, take about 5 ms and make a file of about the same size.
+    """
+    width, height = image.size
+    raw = image.tobytes()
+    stride = 3 * width
+    rows = b"".join(b"\x00" + raw[k:k + stride] for k in range(0, len(raw), stride))
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+
+    per_metre = round(DPI / 0.0254)
+    return (b"\x89PNG\r\n\x1a\n"
+            + chunk(b"IHDR", struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0))
+            + chunk(b"pHYs", struct.pack(">IIB", per_metre, per_metre, 1))
+            + chunk(b"IDAT", zlib.compress(rows, 1))
+            + chunk(b"IEND", b""))
 
 
 def nice_ticks(lo: float, hi: float, target: int = 6) -> list[float]:
@@ -176,26 +217,39 @@ def curve_png(curve, path: str | Path, *, times: dict | None = None, data=None) 
     ax = _Axes(draw, box, xlim, ylim)
 
     entries = []
-    # the regimes, shaded where each holds (as plots._shade_regimes)
+    # the regimes, shaded where each holds (as plots._shade_regimes); spans: (x0, x1, colour) of the axes'
+    # background from left to right, a later span drawn over an earlier one
     regime = [int(v) for v in curve.regime]
     start, seen = 0, set()
+    spans = [(box[0], box[2], (255, 255, 255))]
     for k in range(1, len(t) + 1):
         if k == len(t) or regime[k] != regime[start]:
             r = regime[start]
             if r in REGIME_COLOURS:
                 colour = _blend(REGIME_COLOURS[r], 0.6)
-                draw.rectangle([ax.x(t[start]), box[1], ax.x(t[min(k, len(t) - 1)]), box[3]], fill=colour)
+                x0, x1 = ax.x(t[start]), ax.x(t[min(k, len(t) - 1)])
+                draw.rectangle([x0, box[1], x1, box[3]], fill=colour)
+                spans.append((x0, x1, colour))
                 if r not in seen:
                     seen.add(r)
                     entries.append((REGIME_NAMES[r], "patch", colour, None))
             start = k
-    grid = Image.new("L", (box[2] - box[0], box[3] - box[1]), 0)   # the grid at alpha 0.3, inside the axes
-    grid_draw = ImageDraw.Draw(grid)
+    # the grid at alpha 0.3 over the background, inside the axes: each piece of a line drawn in the grid colour
+    # blended over the background it crosses (no mask image to composite)
+    width = _px(0.8)
+    inside = width // 2 + 1       # a line this close to the frame would stick out of the axes: the frame covers it
     for v in yticks:
-        grid_draw.line([(0, ax.y(v) - box[1]), (grid.width, ax.y(v) - box[1])], fill=77, width=_px(0.8))
+        y = ax.y(v)
+        if not box[1] + inside <= y <= box[3] - inside:
+            continue
+        for x0, x1, colour in spans:
+            draw.line([(max(x0, box[0]), y), (min(x1, box[2]), y)], fill=_over(GRID, colour), width=width)
     for v in xticks:
-        grid_draw.line([(ax.x(v) - box[0], 0), (ax.x(v) - box[0], grid.height)], fill=77, width=_px(0.8))
-    image.paste(GRID, box[:2], grid)
+        x = ax.x(v)
+        if not box[0] + inside <= x <= box[2] - inside:
+            continue
+        colour = next((c for x0, x1, c in reversed(spans) if x0 <= x <= x1), (255, 255, 255))
+        draw.line([(x, box[1]), (x, box[3])], fill=_over(GRID, colour), width=width)
 
     growing = curve.params.mass_conservation
     if times and times.get("t_neck_ratio_1_s") is not None:
@@ -251,6 +305,4 @@ def curve_png(curve, path: str | Path, *, times: dict | None = None, data=None) 
     _legend(draw, entries, box, small)
 
     image = image.reduce(SCALE)          # the mean of each SCALE x SCALE block
-    buffer = io.BytesIO()
-    image.save(buffer, format="PNG", dpi=(DPI, DPI), compress_level=1)
-    atomic_write_bytes(path, buffer.getvalue())
+    atomic_write_bytes(path, _png_bytes(image))

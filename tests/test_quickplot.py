@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from sinterflow.quickplot import C2, REGIME_COLOURS, _blend, curve_png, nice_ticks
+from sinterflow.quickplot import C2, DPI, REGIME_COLOURS, _blend, _png_bytes, curve_png, nice_ticks
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -68,6 +68,34 @@ def test_png_maps_the_curve_into_its_axes(tmp_path):
     viscous = np.array(_blend(REGIME_COLOURS[3], 0.6))
     colours = pixels[top + 5:bottom - 5, x + 40:x + 60].reshape(-1, 3)
     assert np.any(np.all(np.abs(colours - viscous) <= 2, axis=1))
+
+
+def test_png_writer_round_trips_every_pixel(tmp_path):
+    rng = np.random.default_rng(7)
+    for size in ((840, 540), (1, 1), (3, 257)):
+        pixels = rng.integers(0, 256, size=(size[1], size[0], 3), dtype=np.uint8)
+        (tmp_path / "x.png").write_bytes(_png_bytes(Image.fromarray(pixels, "RGB")))
+        image = Image.open(tmp_path / "x.png")
+        image.load()                                   # decodes the whole stream, checking every chunk's CRC
+        assert image.format == "PNG" and image.mode == "RGB" and image.size == size
+        assert np.array_equal(np.asarray(image), pixels)
+        assert image.info["dpi"] == pytest.approx((DPI, DPI), abs=0.02)
+
+
+def test_grid_lines_blend_over_the_regime_they_cross(tmp_path):
+    """The grid is matplotlib's grey at alpha 0.3 over each regime's shade (and over white outside them)."""
+    curve_png(fake_curve(), tmp_path / "curve.png")
+    pixels = np.asarray(Image.open(tmp_path / "curve.png").convert("RGB")).astype(int)
+    left, top, right, bottom = _axes_box(pixels)
+    # the viscous regime (t > 0.6 s) holds from x(0.6 s) on; its shade with the grid over it, and without
+    viscous = np.array(_blend(REGIME_COLOURS[3], 0.6))
+    grid_over = np.round(0.3 * 176 + 0.7 * viscous)
+    region = pixels[top + 6:bottom - 6, left + (right - left) // 2:right - 6].reshape(-1, 3)
+    assert np.sum(np.all(np.abs(region - grid_over) <= 2, axis=1)) > 500
+    assert np.sum(np.all(np.abs(region - viscous) <= 2, axis=1)) > 10 * 500
+    # nothing of the grid outside the frame: the rows just below it are white but for the tick marks
+    below = pixels[bottom + 2:bottom + 4, left + 5:right - 5].reshape(-1, 3)
+    assert np.sum(np.all(below == 255, axis=1)) > 0.9 * len(below)
 
 
 def test_mass_conservation_adds_its_lines(tmp_path):

@@ -302,6 +302,81 @@ def bench_calibration(work: Path, *, grainlearning: bool = True) -> dict[str, di
     return rows
 
 
+_EVOLUTION_FIGURE = """
+import glob, io, json, sys, time, warnings
+import matplotlib.scale
+from sinterflow import plots
+if sys.argv[2] == "mathtext":    # matplotlib's own log scale, as before sinterflow/ticklabels.py
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", PendingDeprecationWarning)
+        matplotlib.scale.register_scale(matplotlib.scale.LogScale)
+summaries = [json.load(open(f)) for f in sorted(glob.glob(sys.argv[1] + "/iter_*/posterior.json"))]
+started = time.process_time()
+fig = plots.evolution_figure(summaries, ["separation_distance", "fluidity"], [True, True], title="bench")
+fig.savefig(io.BytesIO(), format="png")
+print(time.process_time() - started)
+"""
+
+
+def bench_process_levers(work: Path, calibration: Path | None, repeats: int = 7) -> dict[str, dict]:
+    """Three levers of the processes around the engine, each beside the way it ran before, in the same run:
+    the exit's cyclic collections (gc.freeze), the log-axis labels of the calibration's evolution figure (plain
+    text against mathtext, each in a fresh process as the forked drawing children are), and the pair's PNG writer
+    (against Pillow's encoder on the same image)."""
+    import io
+
+    from PIL import Image
+
+    from sinterflow.quickplot import _png_bytes
+
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    config = str(CONFIGS_DIR / "pa12_virgin.yaml")
+    command = ["simulate", config, "--no-plot", "--output", str(work / "levers-simulate")]
+    frozen = [sys.executable, "-c", "import sinterflow.cli as c; c.main()", *command]
+    collected = [sys.executable, "-c", "import atexit, gc, sinterflow.cli as c; atexit.unregister(gc.freeze); "
+                 "c.main()", *command]
+    _timed(frozen, env)
+    walls: dict[str, list[float]] = {"frozen": [], "collected": []}
+    for _ in range(repeats):
+        walls["frozen"].append(_timed(frozen, env)[0])
+        walls["collected"].append(_timed(collected, env)[0])
+    rows = {"exit without final collections": {
+        "target": "(lever)", "no_plot_pair_wall_s": float(np.median(walls["frozen"])),
+        "with_final_collections_s": float(np.median(walls["collected"])),
+        "saved_s": float(np.median(walls["collected"]) - np.median(walls["frozen"]))}}
+    if calibration is not None and (calibration / "iter_000" / "posterior.json").is_file():
+        cpu: dict[str, list[float]] = {"plain": [], "mathtext": []}
+        for _ in range(max(3, repeats // 2)):
+            for kind in cpu:
+                out = subprocess.run([sys.executable, "-c", _EVOLUTION_FIGURE, str(calibration), kind],
+                                     capture_output=True, text=True, env=env, check=True).stdout
+                cpu[kind].append(float(out.split()[-1]))
+        rows["evolution.png, plain log labels"] = {
+            "target": "(lever)", "cpu_s": float(np.median(cpu["plain"])),
+            "mathtext_labels_cpu_s": float(np.median(cpu["mathtext"])),
+            "ratio": float(np.median(cpu["plain"]) / np.median(cpu["mathtext"]))}
+    else:
+        rows["evolution.png, plain log labels"] = {"target": "(lever)", "skipped": "no calibration in this run"}
+    image = Image.open(work / "levers-simulate" / "curve.png") if (work / "levers-simulate" / "curve.png").is_file() \
+        else None
+    if image is None:   # --no-plot wrote none: draw the pair's PNG once
+        _timed(["sinterflow", "simulate", config, "--output", str(work / "levers-png")], env)
+        image = Image.open(work / "levers-png" / "curve.png")
+    image = image.convert("RGB")
+    own, pillow = [], []
+    for _ in range(repeats):
+        started = time.process_time()
+        _png_bytes(image)
+        own.append(time.process_time() - started)
+        started = time.process_time()
+        image.save(io.BytesIO(), format="PNG", compress_level=1)
+        pillow.append(time.process_time() - started)
+    rows["pair PNG writer"] = {"target": "(lever)", "cpu_s": float(np.median(own)),
+                               "pillow_encoder_cpu_s": float(np.median(pillow)),
+                               "ratio": float(np.median(own) / np.median(pillow))}
+    return rows
+
+
 def bench_paper(work: Path) -> dict:
     """`make -j2 paper` from scratch into a fresh directory: wall and CPU time, and every target's own time."""
     from sinterflow.paths import PROJECT_DIR
@@ -489,6 +564,9 @@ def main(argv: list[str] | None = None) -> int:
             results.update(bench_blocks(work))
         if "--no-calibration" not in argv and not only_blocks and not only_bed:
             results.update(bench_calibration(work, grainlearning="--no-grainlearning" not in argv))
+        if not only_blocks and not only_bed:
+            calibrated = work / "calibration-now"
+            results.update(bench_process_levers(work, calibrated if calibrated.is_dir() else None))
         if "--no-paper" not in argv and not only_blocks and not only_bed:
             results["make -j2 paper"] = bench_paper(work)
         if "--no-bed" not in argv and not only_blocks:

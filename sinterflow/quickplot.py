@@ -76,8 +76,9 @@ def _font(points: float):
 def _png_bytes(image: Image.Image) -> bytes:
     """An RGB image as PNG (8-bit RGB, no filter, zlib level 1, pHYs at DPI).
 
-    Pillow's encoder filters each row adaptively, which took 14-18 ms for the 840 x 540 curve at any compression
-    level; rows without a filter, compressed at level 1, take about 5 ms and make a file of about the same size.
+    Pillow's encoder filters each row adaptively: 14-20 ms of CPU for the 840 x 540 curve at any compression
+    level. Rows without a filter, compressed at level 1: 11 ms, a file of about the same size (`make bench`,
+    row "pair PNG writer", measures both on the same image).
     """
     width, height = image.size
     raw = image.tobytes()

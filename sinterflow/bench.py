@@ -357,12 +357,8 @@ def bench_process_levers(work: Path, calibration: Path | None, repeats: int = 7)
             "ratio": float(np.median(cpu["plain"]) / np.median(cpu["mathtext"]))}
     else:
         rows["evolution.png, plain log labels"] = {"target": "(lever)", "skipped": "no calibration in this run"}
-    image = Image.open(work / "levers-simulate" / "curve.png") if (work / "levers-simulate" / "curve.png").is_file() \
-        else None
-    if image is None:   # --no-plot wrote none: draw the pair's PNG once
-        _timed(["sinterflow", "simulate", config, "--output", str(work / "levers-png")], env)
-        image = Image.open(work / "levers-png" / "curve.png")
-    image = image.convert("RGB")
+    _timed(["sinterflow", "simulate", config, "--output", str(work / "levers-png")], env)   # the pair's PNG, once
+    image = Image.open(work / "levers-png" / "curve.png").convert("RGB")
     own, pillow = [], []
     for _ in range(repeats):
         started = time.process_time()

@@ -80,6 +80,8 @@ def _png_bytes(image: Image.Image) -> bytes:
     level. Rows without a filter, compressed at level 1: 11 ms, a file of about the same size (`make bench`,
     row "pair PNG writer", measures both on the same image).
     """
+    if image.mode != "RGB":
+        image = image.convert("RGB")
     width, height = image.size
     raw = image.tobytes()
     stride = 3 * width

@@ -520,18 +520,22 @@ def draw_in_two_processes(drawings) -> None:
             status = 0
         finally:
             os._exit(status)
+    failed = True
     try:
         for draw in mine:
             draw()
-    except BaseException:
         if pid is not None:
-            os.kill(pid, signal.SIGTERM)
+            _, status = os.waitpid(pid, 0)
+            pid, failed = None, status != 0
+    except BaseException:
+        # this share failed, or a signal came here or while waiting for the child: stop the child and reap it
+        if pid is not None:
+            try:
+                os.kill(pid, signal.SIGTERM)
+            except ProcessLookupError:
+                pass
             os.waitpid(pid, 0)
         raise
-    failed = True
-    if pid is not None:
-        _, status = os.waitpid(pid, 0)
-        failed = status != 0
     if failed:
         for draw in theirs:
             draw()

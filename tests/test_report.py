@@ -63,3 +63,35 @@ def test_a_failing_share_here_stops_the_drawing_child(tmp_path):
     assert not (tmp_path / "f1.png").exists() and not list(tmp_path.glob(".*.tmp"))
     with pytest.raises(ChildProcessError):   # reaped: no child of this process is left
         os.waitpid(-1, os.WNOHANG)
+
+
+def test_an_interrupt_while_waiting_for_the_child_stops_it(tmp_path):
+    """This process's share is done and it waits for the child's slow one when Ctrl-C (or the CLI's SIGTERM, raised
+    as KeyboardInterrupt) comes: the child is stopped and reaped at once, not left drawing after the command."""
+    import os
+    import signal
+    import time
+
+    def slow(path):
+        def draw():
+            time.sleep(30)
+            _drawing(path, 9)()
+        return draw
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGALRM, interrupt)
+    started = time.monotonic()
+    try:
+        signal.alarm(2)            # fires while this process waits in waitpid for the child
+        with pytest.raises(KeyboardInterrupt):
+            draw_in_two_processes([_drawing(tmp_path / "f0.png", 0), slow(tmp_path / "f1.png")])
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, previous)
+    assert time.monotonic() - started < 10
+    assert (tmp_path / "f0.png").is_file()
+    assert not (tmp_path / "f1.png").exists() and not list(tmp_path.glob(".*.tmp"))
+    with pytest.raises(ChildProcessError):   # reaped: no child of this process is left
+        os.waitpid(-1, os.WNOHANG)

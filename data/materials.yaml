@@ -54,6 +54,7 @@ system:
   # adhesive collision and its damped rebound need tc/50; the creep that follows is quasi-static.  Numerical
   # choices, not material data: halving both steps changes a/R by less than 1e-4 for every shipped config
   # (README "Speed", `make bench`); tc/10 is unstable.  late_timestep_fraction <= timestep_fraction keeps one step.
+  # Every step is also at most tc2/5, tc2 the collision time at k2max (parameters.STIFF_TIMESTEP_FRACTION).
   late_timestep_fraction:
     value: 0.05
     unit: "1"

@@ -987,10 +987,11 @@ def check_run(params: PairParameters, t_end: float, output_interval: float, *, w
                           fix="give δc < R (calibrated values are 1e-8 to 1e-6 m for 30 µm particles).")
     _BY_NAME["t_end"].check(t_end, lambda m, f: _raise(ConfigError(prefix + "t_end " + m, path=path, field="t_end",
                                                                    fix=f + " (simulate and batch take --t-end)")))
-    step = params.timestep_fraction * params.collision_time
+    step = params.step_bound(params.timestep_fraction)
     if output_interval < step:
         raise ConfigError(f"{prefix}output_interval ({output_interval:g} s) is shorter than the time step "
-                          f"Δt = {params.timestep_fraction:g}·tc = {step:.3g} s: outputs finer than a step carry no "
+                          f"Δt = {step:.3g} s ({params.timestep_fraction:g}·tc, at most tc2/5 with tc2 the collision "
+                          "time at k2max): outputs finer than a step carry no "
                           "information and only multiply the steps.", path=path, field="output_interval",
                           fix=f"use output_interval >= {step:.3g} s.")
     steps = t_end / step

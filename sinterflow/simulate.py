@@ -218,6 +218,7 @@ def simulate_to_dir(params: PairParameters, output_dir: str | Path, *, t_end: fl
         "parameters": {k: v for k, v in params.to_dict().items() if k != "temperature_factors"},
         "derived": {"mass_kg": params.mass, "pair_mass_kg": params.pair_mass,
                     "collision_time_s": params.collision_time,
+                    "stiff_collision_time_s": params.stiff_collision_time,
                     "effective_radius_m": params.effective_radius, "D_m": params.diameter,
                     "fluid_limit_overlap_m": curve.fluid_limit_overlap,
                     "compliance_definition": "C0 = 1/(2E) (paper Table 2)"},

@@ -102,8 +102,12 @@ def test_a_size_distribution_that_does_not_reach_one_is_refused(tmp_path, run_cl
 @pytest.mark.engine
 def test_an_unstable_sintering_stage_is_an_error_not_a_curve(tmp_path, run_cli):
     """At tc/10 the 100-particle layer flies apart in the first output interval (measured: 46 of 100 particles
-    left, silently, before the decks asked LIGGGHTS to stop on lost atoms): an error with the fix, no bed.csv."""
+    left, silently, before the decks asked LIGGGHTS to stop on lost atoms): an error with the fix, no bed.csv.
+    The unloading branch is made softer (k2max = 2 k1), so that the stiff bound on every step (tc2/5, tc/8
+    here; tc/19.3 at the shipped k2max = 10 k1, where tc/10 now runs at tc/19.3) leaves tc/10 as asked."""
     config = write_config(tmp_path / "unstable.yaml", bed={"timestep_fraction": 0.1})
+    data = yaml.safe_load(config.read_text())
+    config.write_text(yaml.safe_dump({**data, "contact": {"unloading_ratio": 2.0}}))
     out = tmp_path / "out"
     result = run_cli("bed", str(config), "--output", str(out), timeout=600)
     assert result.returncode != 0, result.stdout

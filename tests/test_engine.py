@@ -100,6 +100,22 @@ def test_automatic_time_step_is_converged(engine):
     assert np.max(np.abs(coarse_curve.neck_ratio - constant_curve.neck_ratio)) < 1.5e-5
 
 
+@pytest.mark.parametrize("ratio", [30.0, 100.0])
+def test_stiff_unloading_keeps_a_stable_step(engine, ratio):
+    """k2max = 30 k1 and 100 k1 (every shipped config has 10): the late step tc/20 alone ran unstable there (the
+    merging PA12 pair ended at a/R 1.506 instead of 1.530, and 0.937 instead of 1.512); with every step at most
+    tc2/5 (tc2 the collision time at k2max) halving the steps changes a/R by at most 1e-4 (measured 1.0e-5 and
+    1.7e-5), and the engine equals the numpy integrator on the same steps."""
+    cfg = load_config(CONFIGS_DIR / "pa12_merging.yaml", need_data=False)
+    base = cfg.pair().with_values(unloading_ratio=ratio)
+    coarse, fine = simulate_many([base, base.halved_steps()], t_end=cfg.t_end, output_interval=cfg.output_interval,
+                                 engine=engine)
+    assert np.max(np.abs(coarse.neck_ratio - fine.neck_ratio)) < 5e-5
+    assert coarse.neck_ratio[-1] > 1.5    # merged: the unstable runs ended far below
+    check = integrate_pair(base, t_end=cfg.t_end, output_interval=cfg.output_interval)
+    assert np.max(np.abs(check["neck_ratio"] - coarse.neck_ratio)) < 5e-14
+
+
 def test_batch_equals_single_runs(engine, tmp_path):
     """Many pairs in one deck give bitwise the curves of separate runs."""
     base = load_config(CONFIGS_DIR / "pa12_virgin.yaml").pair()
@@ -268,10 +284,11 @@ def test_unloading_stiffness_after_the_loading_branch(engine, formulation, order
     A degenerate pair (no sintering, C1 = 1e-12; restitution 0.9, plasticity depth 0.01, dt = tc/10) bounces
     on the loading branch, where the order matters: the numpy law in the other order differs by 4.1e-3
     (reference) and 3.8e-4 (consistent) in a/R, while the engine equals the numpy law in the published order.
+    The stiff bound on the step (tc2/5 = tc/15.8 at e = 0.9) is lifted: this pair never reaches k2max.
     """
     base = load_config(CONFIGS_DIR / "reference_pair.yaml").pair()
     params = base.with_values(formulation=formulation, fluidity=1e-12, timestep_fraction=0.1, restitution=0.9,
-                              plasticity_depth=0.01)
+                              plasticity_depth=0.01, stiff_timestep_fraction=1.0)
     curve = simulate_many([params], t_end=0.3, output_interval=0.01, engine=engine)[0]
     published = integrate_pair(params, t_end=0.3, output_interval=0.01)
     other = integrate_pair(params, t_end=0.3, output_interval=0.01, published_order=False)

@@ -17,6 +17,11 @@ from sinterflow.physics.temperature import FactorTable
 
 FORMULATIONS = ("reference", "consistent")
 FLUID_LIMITS = ("reference", "paper")  # spec 2 step 1: k2max/(k2max-k1) phi_f D, or phi_f D
+# every step is also at most this fraction of the stiff collision time tc2 (at k2max): the explicit update of a
+# fully merged contact, whose stiffness is k2max, turns unstable between tc2/3.6 and tc2/3.1 (k2max = 10 k1:
+# tc/14 runs, tc/12 does not; README "Speed").  At k2max = 10 k1 (every shipped config) tc2/5 = tc/19.3 is
+# looser than both steps, so it changes no shipped run; k2max = 30 k1 ran unstable at tc/20 before it.
+STIFF_TIMESTEP_FRACTION = 0.2
 
 
 @dataclass(frozen=True)
@@ -47,6 +52,7 @@ class PairParameters:
     # one step throughout
     late_timestep_fraction: float | None = None
     early_collision_times: float = 100.0   # the first step lasts at least this many tc, in whole output intervals
+    stiff_timestep_fraction: float = STIFF_TIMESTEP_FRACTION   # every dt <= this * stiff_collision_time [-]
 
     def __post_init__(self):
         if isinstance(self.temperature_factors, dict):   # from to_dict() (executors send plain data)
@@ -93,15 +99,29 @@ class PairParameters:
         m = self.pair_mass
         return math.pi / math.sqrt(self.loading_stiffness / (0.5 * m) - (self.damping / m) ** 2)
 
+    @property
+    def stiff_collision_time(self) -> float:
+        """tc2: the collision time at the contact's stiffest branch, max(k2max, kc) (k2max = unloading_ratio * k1,
+        on which a fully merged contact unloads, spec 2 step 2; kc = cohesion_ratio * k1, the cohesion branch of
+        step 5), with the same damping [s]."""
+        m = self.pair_mass
+        stiffest = max(self.unloading_ratio, self.cohesion_ratio) * self.loading_stiffness
+        return math.pi / math.sqrt(stiffest / (0.5 * m) - (self.damping / m) ** 2)
+
+    def step_bound(self, fraction: float) -> float:
+        """The largest step allowed by a fraction of tc: min(fraction * tc, stiff_timestep_fraction * tc2) [s]."""
+        return min(fraction * self.collision_time, self.stiff_timestep_fraction * self.stiff_collision_time)
+
     def to_dict(self) -> dict:
         """Plain SI values, for summaries."""
         return asdict(self)
 
     def halved_steps(self) -> PairParameters:
-        """The same pair with both time-step fractions halved (the Δt-convergence check)."""
+        """The same pair with every time-step fraction halved (the Δt-convergence check)."""
         late = self.late_timestep_fraction
         return self.with_values(timestep_fraction=self.timestep_fraction / 2,
-                                late_timestep_fraction=None if late is None else late / 2)
+                                late_timestep_fraction=None if late is None else late / 2,
+                                stiff_timestep_fraction=self.stiff_timestep_fraction / 2)
 
     def for_radii(self, radius1: float, radius2: float) -> PairParameters:
         """The same material and law for spheres R1, R2 [m]: k1 and f_a scale with D, damping with the mass."""
@@ -182,8 +202,9 @@ def make_pair_parameters(*, radius: float, system: dict[str, float], material: d
 
 
 def time_grid(params: PairParameters, t_end: float, output_interval: float) -> tuple[float, int, int]:
-    """(dt, steps per output, number of outputs): dt <= fraction*tc and outputs land on exact steps."""
-    per_output = max(1, math.ceil(output_interval / (params.timestep_fraction * params.collision_time)))
+    """(dt, steps per output, number of outputs): dt <= fraction*tc (and <= the stiff bound, step_bound) and
+    outputs land on exact steps."""
+    per_output = max(1, math.ceil(output_interval / params.step_bound(params.timestep_fraction)))
     dt = output_interval / per_output
     # whole output intervals covering t_end (t_end itself when it is a multiple of the interval)
     outputs = max(1, math.ceil(t_end / output_interval - 1e-9))
@@ -251,10 +272,13 @@ def step_schedule(params: PairParameters, t_end: float, output_interval: float) 
     tc = params.collision_time
     if late is None or late <= params.timestep_fraction or params.temperature_factors is not None:
         return StepSchedule(dt, per_output, outputs, outputs, dt, per_output)
+    late_step = params.step_bound(late)
+    if late_step <= params.step_bound(params.timestep_fraction):   # the stiff bound holds both: one step
+        return StepSchedule(dt, per_output, outputs, outputs, dt, per_output)
     early = max(1, math.ceil(params.early_collision_times * tc / output_interval - 1e-9))
     if early >= outputs:
         return StepSchedule(dt, per_output, outputs, outputs, dt, per_output)
-    per_late = max(1, math.ceil(output_interval / (late * tc)))
+    per_late = max(1, math.ceil(output_interval / late_step))
     per_early = per_late * max(1, math.ceil(per_output / per_late))    # a multiple of per_late, dt <= fraction tc
     if per_early == per_late:
         return StepSchedule(dt, per_output, outputs, outputs, dt, per_output)

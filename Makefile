@@ -104,7 +104,7 @@ $(PAPER)/frenkel/%.json: configs/%.yaml
 	$(TIMED) sinterflow fit-frenkel --config $< --method both --output $@
 
 $(PAPER)/predict/pa12_virgin-%/prediction.json: $(PAPER)/cal/pa12_virgin-%/calibration.json
-	$(TIMED) sinterflow predict $(<D) $(PAPER_PREDICT) --output $(@D)
+	$(TIMED) sinterflow predict $(<D) $(PAPER_PREDICT) --output $(@D) --jobs $(CAL_JOBS)
 
 $(PAPER)/report.md: $(CAL_TARGETS) $(SIM_TARGETS) $(SIMPAPER_TARGETS) $(FRENKEL_TARGETS) $(PREDICT_TARGETS)
 	$(TIMED) sinterflow report $(PAPER)

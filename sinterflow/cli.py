@@ -510,13 +510,19 @@ def fit_frenkel(data, radius, material, surface_tension, config_path, method, ou
 @click.option("--figure-format", "figure_formats", type=click.Choice(["pdf", "svg"]), multiple=True,
               help="Also write prediction.<fmt> (PNG always); repeatable.")
 @click.option("--log-log", is_flag=True, help="Also write prediction_loglog.png.")
+@click.option("--jobs", "-j", type=int, default=None,
+              help="Local processes, one engine launch per curve (default: all cores).")
 @user_errors
-def predict(calibration_dir: Path, data, output: Path, engine_path, figure_formats, log_log) -> None:
+def predict(calibration_dir: Path, data, output: Path, engine_path, figure_formats, log_log, jobs) -> None:
     """Predict measured curves DATA from their radius alone: posterior-mean curve and 5/50/95 % bands."""
     from sinterflow.calibration.predict import load_calibration, predict_from_calibration
     from sinterflow.config import read_curve
     from sinterflow.engine.profile import find_engine
+    from sinterflow.errors import ConfigError
+    from sinterflow.executors import default_jobs
 
+    if jobs is not None and jobs < 1:
+        raise ConfigError(f"must be at least 1, got {jobs}.", field="--jobs", fix="give --jobs 1 or more.")
     load_calibration(calibration_dir)            # the one-paragraph error before any engine run
     for path in data:
         read_curve(Path(path))
@@ -525,7 +531,8 @@ def predict(calibration_dir: Path, data, output: Path, engine_path, figure_forma
                                                       for fmt in ("png", "pdf", "svg")))
     with claimed(output, "predict", (*results, "engine"), results, signature=("prediction.json", "engine")):
         summary = predict_from_calibration(calibration_dir, list(data), output, engine=found,
-                                           figure_formats=figure_formats, log_log=log_log)
+                                           figure_formats=figure_formats, log_log=log_log,
+                                           jobs=jobs or default_jobs())
     for row in summary["curves"]:
         click.echo(f"{row['label']}: R = {row['radius_m'] * 1e6:.4g} µm, RMSE {row['rmse']:.4f}, "
                    f"{100 * row['inside_90_predictive']:.0f} % of {row['points']} points inside the 90 % "

@@ -120,6 +120,26 @@ def test_pa12_virgin_exp91d_consistent(pa12_shipped):
 
 
 @pytest.mark.slow
+def test_predict_on_workers_equals_one_process(pa12_shipped, tmp_path, run_cli):
+    """`sinterflow predict --jobs 2` (one engine launch per curve on two worker processes) writes the files of
+    `--jobs 1` (one process, its launches in turn) bit for bit; --jobs 0 is the one-paragraph error."""
+    from .conftest import NECK_DATA
+
+    out, _ = pa12_shipped
+    data = [NECK_DATA / "raw" / name for name in ("PA12_virgin_R28.85um_exp91B.csv", "PA12_virgin_R33.14um_exp51B.csv",
+                                                  "PA12_virgin_R25.84um_exp51.csv")]
+    for jobs in (1, 2):
+        result = run_cli("predict", out, *data, "--output", tmp_path / f"jobs{jobs}", "--jobs", jobs, timeout=300)
+        assert result.returncode == 0, result.stderr
+    for name in ("prediction.csv", "prediction.json", "prediction.png"):
+        assert (tmp_path / "jobs1" / name).read_bytes() == (tmp_path / "jobs2" / name).read_bytes(), name
+    assert len(list((tmp_path / "jobs2" / "engine").glob("curve_*"))) == 3     # one launch per curve
+    bad = run_cli("predict", out, *data, "--output", tmp_path / "bad", "--jobs", 0)
+    assert bad.returncode != 0 and "--jobs" in bad.stderr and "Traceback" not in bad.stderr, bad.stderr
+    assert not (tmp_path / "bad").exists()
+
+
+@pytest.mark.slow
 def test_pa12_virgin_exp91d_reference(tmp_path, engine):
     """The shipped config in the reference formulation converges too and reaches its RMSE."""
     cfg = load_config(CONFIGS_DIR / "pa12_virgin.yaml")

@@ -147,11 +147,51 @@ def read_posterior_samples(calibration_dir: Path) -> tuple[list[str], np.ndarray
     return names, table[:, 2:w], table[:, w], table[:, w + 2:]
 
 
+class _RunCurve:
+    """The two columns of a pair's curve that a prediction reads, from a worker's plain-data result."""
+
+    def __init__(self, data: dict):
+        self.time_s = np.asarray(data["time_s"], dtype=float)
+        self.neck_ratio = np.asarray(data["a_over_R"], dtype=float)
+
+
+def _simulate_on_workers(params: list, per: int, *, t_end: float, output_interval: float, run_dir: Path, engine,
+                         jobs: int, timeout_s: float) -> list:
+    """The curves of params (per sets for each measured curve) in one engine launch per measured curve, on jobs
+    local worker processes, while this process imports matplotlib for the figure.  A pair's curve does not depend
+    on its launch (tests/test_engine.py), so the curves are those of one process, bit for bit (tested)."""
+    import importlib
+    import threading
+
+    from sinterflow.engine.profile import find_engine
+    from sinterflow.executors import LocalExecutor, run_chunk
+
+    engine = engine or find_engine()
+    tasks = [{"key": j, "params": [q.to_dict() for q in params[j * per:(j + 1) * per]], "t_end": t_end,
+              "output_interval": output_interval, "engine": engine.to_dict(), "timeout_s": timeout_s,
+              "run_dir": str((run_dir / f"curve_{j:03d}").resolve())} for j in range(len(params) // per)]
+    executor = LocalExecutor(min(jobs, len(tasks)))
+    curves: list = [None] * len(params)
+    try:
+        executor.start()             # every worker forked before the import thread starts
+        loader = threading.Thread(target=importlib.import_module, args=("sinterflow.plots",), daemon=True)
+        loader.start()
+        for result in executor.run(run_chunk, tasks):
+            j = result["key"]
+            curves[j * per:(j + 1) * per] = [_RunCurve(c) for c in result["curves"]]
+        loader.join()
+    finally:
+        executor.close()
+    return curves
+
+
 def predict_from_calibration(calibration_dir: Path, data_files: list[Path], output_dir: Path, *,
-                             engine=None, figure_formats: tuple[str, ...] = (), log_log: bool = False) -> dict:
-    """Predict other measured curves from their radius alone: posterior-mean curve and 5/50/95 % bands."""
-    from sinterflow import plots
-    from sinterflow.simulate import simulate_many
+                             engine=None, figure_formats: tuple[str, ...] = (), log_log: bool = False,
+                             jobs: int = 1) -> dict:
+    """Predict other measured curves from their radius alone: posterior-mean curve and 5/50/95 % bands.
+
+    jobs > 1 runs the measured curves' launches on that many local processes (the same curves bit for bit)."""
+    from sinterflow.simulate import _import_plots_in_background, simulate_many
 
     calibration_dir, output_dir = Path(calibration_dir), Path(output_dir)
     result = load_calibration(calibration_dir)
@@ -166,8 +206,16 @@ def predict_from_calibration(calibration_dir: Path, data_files: list[Path], outp
     params = [cfg.pair(radius=d.radius, formulation=result["formulation"], horizon=t_end, **s)
               for d in datasets for s in sets]
     output_dir.mkdir(parents=True, exist_ok=True)
-    curves = simulate_many(params, t_end=t_end, output_interval=cfg.output_interval, run_dir=output_dir / "engine",
-                           engine=engine)
+    if jobs > 1 and len(datasets) > 1:
+        curves = _simulate_on_workers(params, len(sets), t_end=t_end, output_interval=cfg.output_interval,
+                                      run_dir=output_dir / "engine", engine=engine, jobs=jobs,
+                                      timeout_s=cfg.timeout_s)
+    else:
+        loader = _import_plots_in_background(True)     # matplotlib for the figure, while the engine runs
+        curves = simulate_many(params, t_end=t_end, output_interval=cfg.output_interval,
+                               run_dir=output_dir / "engine", engine=engine, timeout_s=cfg.timeout_s)
+        loader.join()
+    from sinterflow import plots
     # measurement noise of a new curve: the level estimated on the calibration data (its first data set)
     first = next(iter(result["noise"].values()))
     if first["kind"] == "known":

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import stat
 from pathlib import Path
@@ -63,3 +64,67 @@ def run_cli():
                               env=env, cwd=cwd or PROJECT_DIR)
 
     return run
+
+
+@contextlib.contextmanager
+def dask_processes(tmp_path: Path, workers: int):
+    """A real Dask scheduler and `workers` one-thread workers on 127.0.0.1: yields (address, scheduler process,
+    worker processes), all stopped afterwards, also when the cluster fails to come up (so that no process of it
+    outlives its test)."""
+    import json
+    import shutil
+    import subprocess
+    import time
+
+    import distributed  # noqa: F401  (the 'dask' extra, part of the dev install)
+    from dask.distributed import Client
+
+    scheduler_file = tmp_path / "scheduler.json"
+    env = {**os.environ, "DASK_DISTRIBUTED__WORKER__DAEMON": "False"}
+    dask = shutil.which("dask") or "dask"
+    procs = [subprocess.Popen([dask, "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+                               "--scheduler-file", str(scheduler_file)], stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL, env=env)]
+    try:
+        # Dask writes the file in place: it may exist before its JSON is complete
+        deadline = time.monotonic() + 60
+        address = None
+        while address is None:
+            try:
+                address = json.loads(scheduler_file.read_text())["address"]
+            except (OSError, ValueError, KeyError):
+                assert time.monotonic() < deadline, "the Dask scheduler wrote no address within 60 s"
+                time.sleep(0.05)
+        for k in range(workers):
+            procs.append(subprocess.Popen([dask, "worker", address, "--nthreads", "1", "--nworkers", "1",
+                                           "--no-dashboard", "--host", "127.0.0.1", "--name", f"w{k}"],
+                                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env))
+        with Client(address, timeout=30) as client:
+            client.wait_for_workers(workers, timeout=60)
+        yield address, procs[0], procs[1:]
+    finally:
+        for proc in reversed(procs):
+            if proc.poll() is None:
+                proc.terminate()
+        for proc in procs:
+            try:
+                proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+
+
+def child_processes() -> set[int]:
+    """The processes whose parent is this one, zombies included (from /proc)."""
+    mine, found = os.getpid(), set()
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f"/proc/{entry}/stat") as handle:
+                fields = handle.read().rsplit(")", 1)[1].split()
+        except (OSError, IndexError):
+            continue
+        if int(fields[1]) == mine:
+            found.add(int(entry))
+    return found

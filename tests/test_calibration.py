@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -318,33 +317,10 @@ def test_reference_formulation_override_uses_its_box(tmp_path, engine):
 @pytest.fixture
 def dask_cluster(tmp_path):
     """A real Dask scheduler and two workers on 127.0.0.1."""
-    import distributed  # noqa: F401  (the 'dask' extra, installed by .ci/run: pip install -e .[dev])
-    scheduler_file = tmp_path / "scheduler.json"
-    env = {**os.environ, "DASK_DISTRIBUTED__WORKER__DAEMON": "False"}
-    procs = [subprocess.Popen([shutil.which("dask") or "dask", "scheduler", "--host", "127.0.0.1", "--port", "0",
-                               "--no-dashboard", "--scheduler-file", str(scheduler_file)],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)]
-    deadline = time.monotonic() + 60
-    while not scheduler_file.is_file() and time.monotonic() < deadline:
-        time.sleep(0.1)
-    address = json.loads(scheduler_file.read_text())["address"]
-    for k in range(2):
-        procs.append(subprocess.Popen([shutil.which("dask") or "dask", "worker", address, "--nthreads", "1",
-                                       "--nworkers", "1", "--no-dashboard", "--host", "127.0.0.1",
-                                       "--name", f"w{k}"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                                      env=env))
-    from dask.distributed import Client
+    from .conftest import dask_processes
 
-    with Client(address, timeout=30) as client:
-        client.wait_for_workers(2, timeout=60)
-    yield address
-    for proc in procs:
-        proc.terminate()
-    for proc in procs:
-        try:
-            proc.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+    with dask_processes(tmp_path, 2) as (address, _, _):
+        yield address
 
 
 @pytest.mark.slow

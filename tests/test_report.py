@@ -8,6 +8,8 @@ from sinterflow.fileio import save_figure
 from sinterflow.plots import plt
 from sinterflow.report import draw_in_two_processes
 
+from .conftest import child_processes
+
 
 def _drawing(path, k, fail=False):
     def draw():
@@ -47,7 +49,6 @@ def test_a_figure_failing_in_the_child_raises_its_own_error_here(tmp_path):
 def test_a_failing_share_here_stops_the_drawing_child(tmp_path):
     """This process's own figure fails while the child still draws (slowly): the child is stopped and reaped at
     once, its figure is absent and no temporary is left; the error is the figure's own."""
-    import os
     import time
 
     def slow(path):
@@ -56,19 +57,18 @@ def test_a_failing_share_here_stops_the_drawing_child(tmp_path):
             _drawing(path, 9)()
         return draw
 
+    before = child_processes()
     started = time.monotonic()
     with pytest.raises(ValueError, match="figure 0 cannot be drawn"):
         draw_in_two_processes([_drawing(tmp_path / "f0.png", 0, fail=True), slow(tmp_path / "f1.png")])
     assert time.monotonic() - started < 10
     assert not (tmp_path / "f1.png").exists() and not list(tmp_path.glob(".*.tmp"))
-    with pytest.raises(ChildProcessError):   # reaped: no child of this process is left
-        os.waitpid(-1, os.WNOHANG)
+    assert child_processes() - before == set()   # reaped: the drawing child is gone, not even a zombie
 
 
 def test_an_interrupt_while_waiting_for_the_child_stops_it(tmp_path):
     """This process's share is done and it waits for the child's slow one when Ctrl-C (or the CLI's SIGTERM, raised
     as KeyboardInterrupt) comes: the child is stopped and reaped at once, not left drawing after the command."""
-    import os
     import signal
     import time
 
@@ -82,6 +82,7 @@ def test_an_interrupt_while_waiting_for_the_child_stops_it(tmp_path):
         raise KeyboardInterrupt
 
     previous = signal.signal(signal.SIGALRM, interrupt)
+    before = child_processes()
     started = time.monotonic()
     try:
         signal.alarm(2)            # fires while this process waits in waitpid for the child
@@ -93,5 +94,4 @@ def test_an_interrupt_while_waiting_for_the_child_stops_it(tmp_path):
     assert time.monotonic() - started < 10
     assert (tmp_path / "f0.png").is_file()
     assert not (tmp_path / "f1.png").exists() and not list(tmp_path.glob(".*.tmp"))
-    with pytest.raises(ChildProcessError):   # reaped: no child of this process is left
-        os.waitpid(-1, os.WNOHANG)
+    assert child_processes() - before == set()   # reaped: the drawing child is gone, not even a zombie

@@ -494,32 +494,10 @@ def test_sigkill_of_the_parent_leaves_no_process_and_resumes(tmp_path, reference
 @pytest.fixture
 def dask_cluster_procs(tmp_path):
     """A real Dask scheduler and one worker on 127.0.0.1: (address, scheduler process, worker process)."""
-    import distributed  # noqa: F401  (the 'dask' extra, part of the dev install)
-    scheduler_file = tmp_path / "scheduler.json"
-    env = {**os.environ, "DASK_DISTRIBUTED__WORKER__DAEMON": "False"}
-    dask = shutil.which("dask") or "dask"
-    scheduler = subprocess.Popen([dask, "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
-                                  "--scheduler-file", str(scheduler_file)], stdout=subprocess.DEVNULL,
-                                 stderr=subprocess.DEVNULL, env=env)
+    from .conftest import dask_processes
 
-    def written() -> bool:   # Dask writes the file in place: it may exist before its JSON is complete
-        try:
-            return "address" in json.loads(scheduler_file.read_text())
-        except (OSError, ValueError):
-            return False
-
-    _wait_for(written, timeout=60)
-    address = json.loads(scheduler_file.read_text())["address"]
-    worker = subprocess.Popen([dask, "worker", address, "--nthreads", "1", "--nworkers", "1", "--no-dashboard",
-                               "--host", "127.0.0.1"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
-    from dask.distributed import Client
-
-    with Client(address, timeout=30) as client:
-        client.wait_for_workers(1, timeout=60)
-    yield address, scheduler, worker
-    for proc in (worker, scheduler):
-        proc.kill()
-        proc.wait()
+    with dask_processes(tmp_path, 1) as (address, scheduler, workers):
+        yield address, scheduler, workers[0]
 
 
 @pytest.mark.slow

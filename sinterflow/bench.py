@@ -350,10 +350,10 @@ print(time.process_time() - started)
 
 
 def bench_process_levers(work: Path, calibration: Path | None, repeats: int = 7) -> dict[str, dict]:
-    """Three levers of the processes around the engine, each beside the way it ran before, in the same run:
+    """Four levers of the processes around the engine, each beside the way it ran before, in the same run:
     the exit's cyclic collections (gc.freeze), the log-axis labels of the calibration's evolution figure (plain
-    text against mathtext, each in a fresh process as the forked drawing children are), and the pair's PNG writer
-    (against Pillow's encoder on the same image)."""
+    text against mathtext, each in a fresh process as the forked drawing children are), the pair's PNG writer
+    (against Pillow's encoder on the same image), and `predict` on two worker processes (against one)."""
     import io
 
     from PIL import Image
@@ -386,8 +386,10 @@ def bench_process_levers(work: Path, calibration: Path | None, repeats: int = 7)
             "target": "(lever)", "cpu_s": float(np.median(cpu["plain"])),
             "mathtext_labels_cpu_s": float(np.median(cpu["mathtext"])),
             "ratio": float(np.median(cpu["plain"]) / np.median(cpu["mathtext"]))}
+        rows["predict 6 curves, --jobs 2"] = _bench_predict(work, calibration, env)
     else:
         rows["evolution.png, plain log labels"] = {"target": "(lever)", "skipped": "no calibration in this run"}
+        rows["predict 6 curves, --jobs 2"] = {"target": "(lever)", "skipped": "no calibration in this run"}
     _timed(["sinterflow", "simulate", config, "--output", str(work / "levers-png")], env)   # the pair's PNG, once
     image = Image.open(work / "levers-png" / "curve.png").convert("RGB")
     own, pillow = [], []
@@ -402,6 +404,27 @@ def bench_process_levers(work: Path, calibration: Path | None, repeats: int = 7)
                                "pillow_encoder_cpu_s": float(np.median(pillow)),
                                "ratio": float(np.median(own) / np.median(pillow))}
     return rows
+
+
+def _bench_predict(work: Path, calibration: Path, env: dict, repeats: int = 2) -> dict:
+    """`sinterflow predict` of the six other PA12 virgin curves from the calibration of this run: one launch per
+    curve on two worker processes against one process (the same files: tests/test_calibration.py)."""
+    from sinterflow.paths import DATA_DIR
+
+    data = sorted(str(f) for f in (DATA_DIR / "neck_growth" / "raw").glob("PA12_virgin_*.csv")
+                  if "exp91D" not in f.name)
+    walls: dict[int, list[float]] = {1: [], 2: []}
+    cpus: dict[int, list[float]] = {1: [], 2: []}
+    for k in range(repeats):
+        for jobs in (1, 2):
+            wall, cpu, _ = _timed_cpu(["sinterflow", "predict", str(calibration), *data, "--output",
+                                       str(work / f"predict-{jobs}-{k}"), "--jobs", str(jobs)], env)
+            walls[jobs].append(wall)
+            cpus[jobs].append(cpu)
+    return {"target": "(lever)", "curves": len(data), "wall_s": float(np.median(walls[2])),
+            "cpu_s": float(np.median(cpus[2])), "one_process_wall_s": float(np.median(walls[1])),
+            "one_process_cpu_s": float(np.median(cpus[1])),
+            "ratio": float(np.median(walls[2]) / np.median(walls[1]))}
 
 
 def bench_paper(work: Path) -> dict:

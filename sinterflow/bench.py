@@ -143,17 +143,19 @@ def bench_timestep(work: Path) -> dict[str, dict]:
             "steps_tc50": curves[2].steps,
             "default_vs_tc50": change(0, 2),
             "tc20_vs_tc40": change(4, 5)}
-    rows["late step scan"] = _late_step_scan(work)
+    rows["late step scan"] = _late_step_scan(work, {name.removeprefix("dt convergence "): row["steps"]
+                                                    for name, row in rows.items()})
     return rows
 
 
 LATE_SCAN = (17, 16, 14, 12)    # tc/n after the first collision times (the default is tc/20)
 
 
-def _late_step_scan(work: Path) -> dict:
+def _late_step_scan(work: Path, default_steps: dict[str, int]) -> dict:
     """Larger late steps than tc/20 over every shipped pair config, without the stiff bound: the largest change
-    of a/R against both steps halved, the config where it falls, and the steps against the default's (README
-    "Speed": tc/12 is unstable for the pairs that merge fully, whose contact unloads on k2max)."""
+    of a/R against both steps halved, the config where it falls, and the steps against the default's (measured
+    above, default_steps by config stem; README "Speed": tc/12 is unstable for the pairs that merge fully, whose
+    contact unloads on k2max)."""
     from sinterflow.config import load_config
     from sinterflow.simulate import simulate_many
 
@@ -161,19 +163,18 @@ def _late_step_scan(work: Path) -> dict:
     configs = [cfg for cfg in configs if cfg.packing is None]
     row = {"target": "(evidence for tc/20) max |Δ a/R| vs halved, worst config, steps / default's"}
     for n in LATE_SCAN:
-        worst, where, steps, default_steps = 0.0, "", 0, 0
+        worst, where, steps = 0.0, "", 0
         for cfg in configs:
-            base = cfg.pair()
             # the stiff bound (tc2/5 = tc/19.3 here) lifted: the scan measures the steps it keeps out
-            larger = base.with_values(late_timestep_fraction=1.0 / n, stiff_timestep_fraction=1.0)
-            curves = simulate_many([larger, larger.halved_steps(), base], t_end=cfg.t_end,
+            larger = cfg.pair().with_values(late_timestep_fraction=1.0 / n, stiff_timestep_fraction=1.0)
+            curves = simulate_many([larger, larger.halved_steps()], t_end=cfg.t_end,
                                    output_interval=cfg.output_interval, run_dir=work / f"late-{n}-{cfg.path.stem}")
             change = float(np.max(np.abs(curves[0].neck_ratio - curves[1].neck_ratio)))
             if change > worst:
                 worst, where = change, cfg.path.stem
             steps += curves[0].steps
-            default_steps += curves[2].steps
-        row[f"tc/{n}"] = f"{worst:.2g} ({where}), steps {steps / default_steps:.3f}"
+        total = sum(default_steps[cfg.path.stem] for cfg in configs)
+        row[f"tc/{n}"] = f"{worst:.2g} ({where}), steps {steps / total:.3f}"
     return row
 
 

@@ -996,9 +996,15 @@ def check_run(params: PairParameters, t_end: float, output_interval: float, *, w
                           fix=f"use output_interval >= {step:.3g} s.")
     steps = t_end / step
     if steps > MAX_ENGINE_STEPS:
-        raise ConfigError(f"{prefix}t_end = {t_end:g} s needs {steps:.3g} engine steps of Δt = {step:.3g} s, more "
-                          f"than {MAX_ENGINE_STEPS:.0e} (hours of engine time).", path=path, field="t_end",
-                          fix=f"shorten t_end below {MAX_ENGINE_STEPS * step:.3g} s.")
+        stiff = step < params.timestep_fraction * params.collision_time     # the stiff bound sets the step
+        why = (f" (held to tc2/5 by the contact's stiffest branch: unloading_ratio {params.unloading_ratio:g}, "
+               f"cohesion_ratio {params.cohesion_ratio:g} times k1)" if stiff else "")
+        raise ConfigError(f"{prefix}t_end = {t_end:g} s needs {steps:.3g} engine steps of Δt = {step:.3g} s{why}, "
+                          f"more than {MAX_ENGINE_STEPS:.0e} (hours of engine time).", path=path,
+                          field="contact.unloading_ratio" if stiff else "t_end",
+                          fix=(f"shorten t_end below {MAX_ENGINE_STEPS * step:.3g} s"
+                               + (", or lower contact.unloading_ratio / contact.cohesion_ratio (10 and 1 in the "
+                                  "shipped configs, spec section 4)." if stiff else ".")))
 
 
 # ----------------------------------------------------------------------------- measured curves

@@ -154,7 +154,11 @@ def test_summary_keys_and_consistency(virgin_run):
     # the engine stops at the output from which the pair is at rest (fully merged); summary.json says so
     at_rest = summary["unchanging"]["from_s"]
     assert summary["t_full_merging_s"] < at_rest <= summary["t_full_merging_s"] + 2 * summary["output_interval_s"]
+    # the stiff bound's collision time (k2max = 10 k1, e = 0.1: tc / 3.852), and the late step below its fifth
+    derived = summary["derived"]
+    assert derived["stiff_collision_time_s"] == pytest.approx(derived["collision_time_s"] / 3.852, rel=1e-3)
     ts = summary["time_steps"]
+    assert ts["late_timestep_s"] <= 0.2 * derived["stiff_collision_time_s"]
     assert ts["timestep_s"] == summary["timestep_s"] and ts["late_timestep_s"] > 2 * ts["timestep_s"]
     assert ts["steps_per_output"] % ts["late_steps_per_output"] == 0   # the dump frequency can change at the switch
     assert simulated_time(summary, summary["engine_steps"]) == pytest.approx(at_rest, rel=1e-12)

@@ -100,8 +100,8 @@ def test_automatic_time_step_is_converged(engine):
     assert np.max(np.abs(coarse_curve.neck_ratio - constant_curve.neck_ratio)) < 1.5e-5
 
 
-@pytest.mark.parametrize("ratio", [30.0, 100.0])
-def test_stiff_unloading_keeps_a_stable_step(engine, ratio):
+@pytest.mark.parametrize("ratio,measured", [(30.0, 1.03e-5), (100.0, 1.74e-5)])
+def test_stiff_unloading_keeps_a_stable_step(engine, ratio, measured):
     """k2max = 30 k1 and 100 k1 (every shipped config has 10): the late step tc/20 alone ran unstable there (the
     merging PA12 pair ended at a/R 1.506 instead of 1.530, and 0.937 instead of 1.512); with every step at most
     tc2/5 (tc2 the collision time at k2max) halving the steps changes a/R by at most 1e-4 (measured 1.0e-5 and
@@ -110,7 +110,7 @@ def test_stiff_unloading_keeps_a_stable_step(engine, ratio):
     base = cfg.pair().with_values(unloading_ratio=ratio)
     coarse, fine = simulate_many([base, base.halved_steps()], t_end=cfg.t_end, output_interval=cfg.output_interval,
                                  engine=engine)
-    assert np.max(np.abs(coarse.neck_ratio - fine.neck_ratio)) < 5e-5
+    assert np.max(np.abs(coarse.neck_ratio - fine.neck_ratio)) <= 1.5 * measured
     assert coarse.neck_ratio[-1] > 1.5    # merged: the unstable runs ended far below
     check = integrate_pair(base, t_end=cfg.t_end, output_interval=cfg.output_interval)
     assert np.max(np.abs(check["neck_ratio"] - coarse.neck_ratio)) < 5e-14

@@ -535,6 +535,16 @@ def test_engine_steps_are_bounded(run_cli, tmp_path):
     assert_clear_error(simulate(run_cli, config, tmp_path, env=no_engine(tmp_path)), "engine steps", field="t_end")
 
 
+def test_engine_steps_held_by_a_stiff_branch_name_it(run_cli, tmp_path):
+    """k2max = 1e12 k1 holds the step to tc2/5 = 2.9e-10 s: the error names the unloading ratio and its fix, before
+    any engine run, and leaves no output."""
+    config = write(tmp_path, BASE + "contact:\n  unloading_ratio: 1.0e12\n")
+    err = assert_clear_error(simulate(run_cli, config, tmp_path, env=no_engine(tmp_path)), "engine steps",
+                             "stiffest branch", "lower contact.unloading_ratio", field="contact.unloading_ratio")
+    assert "Δt = 2.9" in err and "e-10 s" in err, err
+    assert not (tmp_path / "out").exists()
+
+
 @pytest.mark.parametrize("option,value,needle", [
     ("--radius", "inf", "must be a finite number in m"), ("--radius", "nan", "must be a finite number in m"),
     ("--radius", "2", "lies outside [1e-07, 0.001] m"), ("--t-end", "inf", "must be a finite number in s"),

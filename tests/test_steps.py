@@ -30,6 +30,7 @@ def test_shipped_steps_are_fractions_of_tc_alone(name):
     tc = p.collision_time
     assert p.stiff_collision_time == pytest.approx(_stiff_time(p), rel=1e-14)
     assert STIFF_TIMESTEP_FRACTION * p.stiff_collision_time > 0.05 * tc
+    assert tc / (STIFF_TIMESTEP_FRACTION * p.stiff_collision_time) == pytest.approx(19.26, abs=0.01)   # README
     per_output = max(1, math.ceil(cfg.output_interval / (p.timestep_fraction * tc)))
     assert time_grid(p, cfg.t_end, cfg.output_interval)[1] == per_output
     schedule = step_schedule(p, cfg.t_end, cfg.output_interval)

@@ -143,10 +143,14 @@ wall = time.perf_counter() - started
 posterior = calibration.inference.Bayes_filter.posteriors[-1, :]   # (steps, samples): the last step
 params = 10.0 ** np.asarray(calibration.system.param_data)
 done = calibration.inference.param_data_list[:calibration.curr_iter + 1]
+log10 = np.asarray(calibration.system.param_data)          # its samples' log10 (δc, C1), as it samples them
+log10_mean = posterior @ log10
 print(json.dumps({"wall_s": wall, "iterations": min(calibration.curr_iter + 1, job["num_iter"]),
                   "engine_runs": int(sum(len(p) for p in done)),
                   "sigma": float(np.ravel(calibration.system.sigma_max)[0]),
-                  "mean": (posterior @ params).tolist()}))
+                  "mean": (posterior @ params).tolist(), "log10_mean": log10_mean.tolist(),
+                  "log10_std": np.sqrt(posterior @ (log10 - log10_mean) ** 2).tolist(),
+                  "ess": float(1.0 / np.sum(posterior ** 2)), "last_samples": len(posterior)}))
 """
 
 

@@ -218,7 +218,22 @@ def _result_row(result: dict, wall: float, cpu: float) -> dict:
             "rmse": next(iter(result["rmse"].values())), "fluidity_mean": fluidity["mean"],
             "fluidity_std": fluidity["std"],
             "separation_distance_mean": result["parameters"]["separation_distance"]["mean"],
-            "separation_distance_std": result["parameters"]["separation_distance"]["std"]}
+            "separation_distance_std": result["parameters"]["separation_distance"]["std"],
+            **{f"{n}_log10_{m}": result["parameters"][n][f"log10_{m}"]
+               for n in ("separation_distance", "fluidity") for m in ("mean", "std")}}
+
+
+def _against_posterior(gl: dict, now: dict) -> dict:
+    """GrainLearning's result beside sinterflow's converged posterior, in that posterior's log10 coordinates (those
+    both sample in): each mean's distance in posterior stds, each std over the posterior's, and the effective size of
+    the last iteration's weights, on which GrainLearning's result rests."""
+    out = {}
+    for j, (name, short) in enumerate((("separation_distance", "dc"), ("fluidity", "c1"))):
+        std = now[f"{name}_log10_std"]
+        out[f"log10_{short}_shift_in_posterior_std"] = abs(gl["log10_mean"][j] - now[f"{name}_log10_mean"]) / std
+        out[f"log10_{short}_std_over_posterior"] = gl["log10_std"][j] / std
+    out["ess_of_its_weights"] = gl["ess"]
+    return out
 
 
 def _calibrate_command(out: Path, jobs: int = 2) -> dict:
@@ -310,13 +325,17 @@ def bench_calibration(work: Path, *, grainlearning: bool = True) -> dict[str, di
                                        output_interval=cfg.output_interval, work=work)
         row.update({"wall_s": gl["wall_s"], "iterations": gl["iterations"], "engine_runs": gl["engine_runs"],
                     "stopped_by": "sigma_tol" if gl["sigma"] < 1e-3 else "num_iter", "fluidity_mean": gl["mean"][1],
-                    "separation_distance_mean": gl["mean"][0]})
+                    "separation_distance_mean": gl["mean"][0], **_against_posterior(gl, now)})
         rows["calibrate PA12 virgin (Exp91D)"]["vs_grainlearning_wall"] = now["wall_s"] / gl["wall_s"]
         rows["  GrainLearning 2.0.5 + C loop"] = row
         # GrainLearning stops at its σ tolerance, before sinterflow's convergence test (ESS >= 1/tol^2 and a
         # stable mean and std) would pass, and run on past that stop its weights turn NaN (measured: num_iter 14
         # with sigma_tol 0 fails in scikit-learn's mixture fit on NaN weights).  Like for like, then: the same
-        # number of runs as sinterflow's converged calibration, as more samples per iteration under its own stop
+        # number of runs as sinterflow's converged calibration, as more samples per iteration under its own stop.
+        # Each GrainLearning row also gives its result beside sinterflow's converged posterior (_against_posterior):
+        # its weights are those of its last iteration's samples at its search σ (a likelihood of relative errors
+        # whose width is tuned to the ESS target), not a posterior of the data's noise, so its stop is no
+        # calibration to the same answer however many runs it is given (measured by hand: 250-1,000 runs)
         per_iteration = math.ceil(now["engine_runs"] / max(1, gl["iterations"]))
         try:
             same = anchors.run_grainlearning(python, binary, arguments, t[keep], y[keep], boxes, outputs=outputs,
@@ -325,7 +344,8 @@ def bench_calibration(work: Path, *, grainlearning: bool = True) -> dict[str, di
             rows["  GrainLearning, the same runs"] = {
                 "target": "(anchor)", "wall_s": same["wall_s"], "num_samples": per_iteration,
                 "iterations": same["iterations"], "engine_runs": same["engine_runs"],
-                "fluidity_mean": same["mean"][1], "separation_distance_mean": same["mean"][0]}
+                "fluidity_mean": same["mean"][1], "separation_distance_mean": same["mean"][0],
+                **_against_posterior(same, now)}
             rows["calibrate PA12 virgin (Exp91D)"]["vs_grainlearning_same_runs_wall"] = (
                 now["wall_s"] / same["wall_s"])
         except RuntimeError as exc:

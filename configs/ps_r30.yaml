@@ -31,7 +31,11 @@ calibration:
       separation_distance: {param_min: 1.0e-8, param_max: 9.0e-6, log_scale: true}
       fluidity: {param_min: 1.0e-3, param_max: 1000.0, log_scale: true}
   num_samples: 50
-  max_iterations: 40               # an upper bound (measured: 35 iterations for ps_r30 reference)
+  max_iterations: 40               # an upper bound (measured: 12-14 iterations)
+  # The reference posterior is curved: proposals of one Gaussian each reached the ESS in 33 iterations with δc's
+  # mean 0.17 std off, 0.86 of its std and a log10 δc-C1 correlation of -0.77 against the exact (grid) posterior's
+  # -0.51; with two components 14 iterations, within 0.03 std, 2 % and -0.54 (tests/test_calibration.py)
+  max_components: {reference: 2}
   ess_target: 0.3
   tol: 0.05                        # converged: posterior mean and std moved < tol·std, ESS >= 1/tol² = 400
   sigma_start: 0.7

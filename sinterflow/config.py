@@ -199,7 +199,9 @@ KEYS: tuple[Key, ...] = (
         low=0.0, low_open=True),
     Key("calibration.sigma_tol", "number", 1e-4, "stop when σ falls below this", low=0.0, low_open=True),
     Key("calibration.sigma_start", "number", 0.7, "first σ of the likelihood (relative)", low=0.0, low_open=True),
-    Key("calibration.max_components", "integer", 1, "Gaussian-mixture components at most", low=1, high=100),
+    Key("calibration.max_components", "integer", 1, "Gaussian-mixture components at most; or per formulation, "
+        "e.g. {reference: 2} (an unnamed formulation keeps 1)", low=1, high=100,
+        type_text="integer or mapping"),
     Key("calibration.covariance_type", "choice", "full", "mixture covariance",
         choices=("full", "tied", "diag", "spherical")),
     Key("calibration.inside_box", "boolean", True, "keep resampled points inside the box"),
@@ -447,7 +449,7 @@ class CalibrationSettings:
     sigma_tol: float = default("calibration.sigma_tol")
     sigma_start: float = default("calibration.sigma_start")
     seed: int = default("calibration.seed")
-    max_components: int = default("calibration.max_components")
+    max_components: int | dict = default("calibration.max_components")   # or {formulation: int}
     covariance_type: str = default("calibration.covariance_type")
     inside_box: bool = default("calibration.inside_box")
     skip_zero_time: bool = default("calibration.skip_zero_time")
@@ -457,6 +459,12 @@ class CalibrationSettings:
     def parameters(self, formulation: str) -> tuple[ParameterBox, ...]:
         """The boxes for a formulation."""
         return self.boxes[formulation]
+
+    def components(self, formulation: str) -> int:
+        """Gaussian-mixture components at most for a formulation (max_components may be given per formulation)."""
+        if isinstance(self.max_components, dict):
+            return int(self.max_components.get(formulation, default("calibration.max_components")))
+        return int(self.max_components)
 
 
 @dataclass(frozen=True)
@@ -920,12 +928,27 @@ def _calibration(sec: Section, config_path: Path, *, need_data: bool = True) -> 
     else:
         boxes = {f: _boxes(params_node) for f in FORMULATIONS}
     settings = {name: sec.read(name) for name in _keys_under("calibration")
-                if _BY_NAME[f"calibration.{name}"].kind != "block"}
-    if settings["max_components"] > settings["num_samples"]:
-        raise sec.get("max_components").error(
-            f"({settings['max_components']}) exceeds num_samples ({settings['num_samples']}).",
-            fix="use fewer mixture components than samples (1 is usual).")
+                if _BY_NAME[f"calibration.{name}"].kind != "block" and name != "max_components"}
+    settings["max_components"] = _mixture_components(sec)
+    counts = settings["max_components"]
+    for where, count in (counts.items() if isinstance(counts, dict) else [(None, counts)]):
+        if count > settings["num_samples"]:
+            node = sec.get("max_components")
+            node = node if where is None else Section(node, set(FORMULATIONS)).get(where)
+            raise node.error(f"({count}) exceeds num_samples ({settings['num_samples']}).",
+                             fix="use fewer mixture components than samples (1 is usual).")
     return CalibrationSettings(data=tuple(data), boxes=boxes, missing_data=tuple(missing), **settings)
+
+
+def _mixture_components(sec: Section) -> int | dict[str, int]:
+    """calibration.max_components: one integer, or a mapping {formulation: integer} (a formulation it does not
+    name keeps the default, 1)."""
+    node = sec.get("max_components")
+    if node is None or not isinstance(node.value, dict):
+        return sec.read("max_components")
+    per = Section(node, set(FORMULATIONS), prefix="calibration.max_components")
+    spec = _BY_NAME["calibration.max_components"]
+    return {f: per.integer(f, spec.default, spec=spec) for f in FORMULATIONS if per.get(f) is not None}
 
 
 # ----------------------------------------------------------------------------- command-line values and run checks

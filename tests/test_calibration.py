@@ -201,6 +201,58 @@ def test_posterior_agrees_with_a_brute_force_grid(pa12_shipped, engine):
     assert abs(result["correlation"]["separation_distance:fluidity"]["linear"] - correlation) < 0.15
 
 
+def _ssr_of_chunk(args):
+    """SSR of each (log10 δc, log10 C1) of a chunk against one measured curve: one engine launch (in a worker)."""
+    config_path, formulation, points, t, y, engine = args
+    cfg = load_config(config_path)
+    data = cfg.calibration.data[0]
+    pairs = [cfg.pair(radius=data.radius, formulation=formulation, dataset=data, horizon=float(t[-1]),
+                      separation_distance=10.0 ** d, fluidity=10.0 ** c) for d, c in points]
+    curves = simulate_many(pairs, t_end=float(t[-1]), output_interval=cfg.output_interval, engine=engine)
+    return [float(np.sum((np.interp(t, c.time_s, c.neck_ratio) - y) ** 2)) for c in curves]
+
+
+@pytest.mark.slow
+def test_ps_r30_reference_posterior_agrees_with_an_exact_grid(tmp_path, engine):
+    """PS R = 30 µm, reference formulation, whose posterior is curved (δc-C1 correlation -0.77 in log10): the
+    shipped calibration (two mixture components for this formulation, configs/ps_r30.yaml) gives the means within
+    0.1 posterior std and the stds within 10 % of a 61 x 61 grid posterior in log10 δc and log10 C1 of the same
+    noise model and prior, and the log10 correlation within 0.1 (measured: 0.03 and 0.015 std, stds 0.98 and 1.01
+    of the grid's, correlation -0.54 against -0.51; with one component it took 33 iterations and gave δc 0.17 std
+    off with 0.86 of its std and a correlation of -0.77)."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    config_path = CONFIGS_DIR / "ps_r30.yaml"
+    cfg = load_config(config_path)
+    assert cfg.calibration.components("reference") == 2 and cfg.calibration.components("consistent") == 1
+    out = tmp_path / "cal"
+    result = Calibration(cfg, out, formulation="reference", executor=LocalExecutor(2), engine=engine,
+                         progress=Progress(enabled=False)).run()
+    assert result["converged"] and result["iterations"] <= 16     # measured 14
+    data = cfg.calibration.data[0]
+    t, y = np.asarray(data.time_s), np.asarray(data.neck_ratio)
+    t, y = t[t > 0], y[t > 0]
+    dc, c1 = np.linspace(-8.0, -5.8, 61), np.linspace(1.55, 2.15, 61)   # the box's lower δc edge; about ±7 std
+    points = [(d, c) for d in dc for c in c1]
+    chunks = [(config_path, "reference", points[i:i + 25], t, y, engine) for i in range(0, len(points), 25)]
+    with ProcessPoolExecutor(2) as pool:
+        ssr = np.array([v for part in pool.map(_ssr_of_chunk, chunks) for v in part])
+    log_post = -0.5 * len(y) * np.log(ssr)       # Jeffreys-marginalised Gaussian noise; log-uniform prior
+    w = np.exp(log_post - log_post.max())
+    w /= w.sum()
+    grid = w.reshape(61, 61)
+    assert grid[0].sum() + grid[-1].sum() + grid[:, 0].sum() + grid[:, -1].sum() < 1e-3   # the grid holds it
+    coords = np.array(points)
+    mean = w @ coords
+    std = np.sqrt(w @ (coords - mean) ** 2)
+    for j, name in enumerate(("separation_distance", "fluidity")):
+        reported = result["parameters"][name]
+        assert abs(reported["log10_mean"] - mean[j]) <= 0.1 * std[j], (name, reported["log10_mean"], mean[j])
+        assert abs(reported["log10_std"] / std[j] - 1) <= 0.1, (name, reported["log10_std"], std[j])
+    correlation = float(w @ ((coords[:, 0] - mean[0]) * (coords[:, 1] - mean[1])) / (std[0] * std[1]))
+    assert abs(result["correlation"]["separation_distance:fluidity"]["log10"] - correlation) <= 0.1
+
+
 def _run_cli(config: Path, out: Path, *extra: str, **kwargs) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", "sinterflow.cli", "calibrate", str(config), "--output", str(out),
                              "--jobs", "1", "--quiet", *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE,

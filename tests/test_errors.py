@@ -263,6 +263,32 @@ def test_num_samples_one(run_cli, tmp_path):
                        line=line_of(config.read_text(), "num_samples"), field="calibration.num_samples")
 
 
+def test_mixture_components_per_formulation(tmp_path):
+    """calibration.max_components may name a formulation: that formulation gets its count, the other keeps 1."""
+    from sinterflow.config import load_config
+
+    per = ("num_samples: 50", "num_samples: 50\n  max_components: {reference: 3}")
+    cal = load_config(calibration_config(tmp_path, replace=per)).calibration
+    assert cal.max_components == {"reference": 3}
+    assert cal.components("reference") == 3 and cal.components("consistent") == 1
+    both = ("num_samples: 50", "num_samples: 50\n  max_components: 2")
+    plain = load_config(calibration_config(tmp_path, replace=both))
+    assert plain.calibration.components("reference") == plain.calibration.components("consistent") == 2
+
+
+@pytest.mark.parametrize("value,needles,field", [
+    ("{referenze: 2}", ("unknown key", "consistent", "reference"), "calibration.max_components.referenze"),
+    ("{reference: two}", ("must be an integer",), "calibration.max_components.reference"),
+    ("{reference: 0}", ("at least 1",), "calibration.max_components.reference"),
+    ("{consistent: 60}", ("exceeds num_samples", "60"), "calibration.max_components.consistent"),
+    ("60", ("exceeds num_samples", "60"), "calibration.max_components"),
+])
+def test_bad_mixture_components(run_cli, tmp_path, value, needles, field):
+    config = calibration_config(tmp_path, replace=("num_samples: 50", f"num_samples: 50\n  max_components: {value}"))
+    assert_clear_error(simulate(run_cli, config, tmp_path), *needles, path=config,
+                       line=line_of(config.read_text(), "max_components"), field=field)
+
+
 def test_unknown_calibrated_parameter(run_cli, tmp_path):
     bad = "viscosity: {param_min: 1.0e-7, param_max: 1.0e-3, log_scale: true}"
     config = calibration_config(tmp_path, replace=("fluidity: {param_min: 1.0e-7, param_max: 1.0e-3, log_scale: true}",

@@ -153,6 +153,8 @@ class Calibration:
                               fix=f"add calibration.parameters.{self.formulation}: {{fluidity: {{param_min: .., "
                                   "param_max: ..}}, ...}}.")
         self.boxes: tuple[ParameterBox, ...] = self.settings.parameters(self.formulation)
+        # the mixture components of this formulation (calibration.max_components may be given per formulation)
+        self.settings = replace(self.settings, max_components=self.settings.components(self.formulation))
         self.names = [b.name for b in self.boxes]
         self.lower = [b.param_min for b in self.boxes]
         self.upper = [b.param_max for b in self.boxes]

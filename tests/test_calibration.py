@@ -116,6 +116,9 @@ def test_pa12_virgin_exp91d_consistent(pa12_shipped):
     assert 0.025 < noise["std"] < 0.05        # the misfit of the best fit is 0.030 with 13 points
     coverage = next(iter(result["band_coverage"].values()))
     assert coverage["inside_90_predictive"] >= 0.75
+    # its proposals fit the posterior (measured 0.74 posterior ESS per sample over the last 5 iterations): no caveat
+    assert result["sampling_efficiency"]["gain_per_sample"] > 0.6 and result["sampling_efficiency"]["caveat"] is None
+    assert result["caveats"] == []
 
 
 @pytest.mark.slow
@@ -229,6 +232,7 @@ def test_ps_r30_reference_posterior_agrees_with_an_exact_grid(tmp_path, engine):
     result = Calibration(cfg, out, formulation="reference", executor=LocalExecutor(2), engine=engine,
                          progress=Progress(enabled=False)).run()
     assert result["converged"] and result["iterations"] <= 16     # measured 14
+    assert result["sampling_efficiency"]["gain_per_sample"] > 0.6 and result["caveats"] == []   # measured 0.81
     data = cfg.calibration.data[0]
     t, y = np.asarray(data.time_s), np.asarray(data.neck_ratio)
     t, y = t[t > 0], y[t > 0]

@@ -769,3 +769,26 @@ def test_bounded_minimum_takes_scipys_points():
         func = functools.partial(shapes[trial % len(shapes)], c=c, w=w)
         theirs = minimize_scalar(func, bounds=(low, high), method="bounded", options={"xatol": xatol})
         assert bounded_minimum(func, low, high, xatol=xatol) == (theirs.x, theirs.fun)
+
+
+def test_sampling_efficiency_caveat_below_the_floor():
+    """The posterior ESS gained per sample over the last 5 iterations: 0.26 (PS 30 µm reference with one
+    component, 0.17 std off an exact grid) gives the caveat naming calibration.max_components; 0.8 (the shipped
+    calibrations: 0.74-0.94) gives none; a run of 5 iterations or fewer is not judged."""
+    from sinterflow.calibration.loop import SAMPLING_EFFICIENCY_FLOOR, sampling_efficiency
+
+    def run(gains, first=5.0):
+        ess, out = first, [{"num_samples": 50, "posterior": {"ess": first}}]
+        for g in gains:
+            ess += 50 * g
+            out.append({"num_samples": 50, "posterior": {"ess": ess}})
+        return out
+
+    poor = sampling_efficiency(run([0.9, 0.3, 0.28, 0.2, 0.23, 0.3]), 1, "reference")
+    assert poor["gain_per_sample"] == pytest.approx((0.3 + 0.28 + 0.2 + 0.23 + 0.3) / 5)
+    assert poor["gain_per_sample"] < SAMPLING_EFFICIENCY_FLOOR
+    assert "calibration.max_components: {reference: 2}" in poor["caveat"] and "1 Gaussian component)" in poor["caveat"]
+    good = sampling_efficiency(run([0.3, 0.9, 0.8, 0.85, 0.7, 0.75]), 2, "consistent")
+    assert good["gain_per_sample"] == pytest.approx(0.8) and good["caveat"] is None
+    short = sampling_efficiency(run([0.1, 0.1, 0.1, 0.1]), 1, "consistent")
+    assert short["gain_per_sample"] is None and short["caveat"] is None

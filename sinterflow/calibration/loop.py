@@ -610,6 +610,9 @@ class Calibration:
         if self.plots:
             self._final_plots(pool, weights, summaries, bands, rmse, early)
         converged = stop["criterion"] == "converged"
+        sampling = sampling_efficiency(summaries, self.settings.max_components, self.formulation)
+        if sampling["caveat"]:
+            self.progress.warn(sampling["caveat"])
         result = {
             "units": {**PARAMETER_UNITS, "time": "s", "neck_ratio": "1", "noise_std": "1 (a/R)"},
             "material": self.config.material,
@@ -627,7 +630,8 @@ class Calibration:
                           "coordinates": result_posterior["coordinates"],
                           "samples_file": "posterior.csv"},
             "noise_model": self.noise.describe(),
-            "caveats": _data_caveats(self.settings.data),
+            "caveats": _data_caveats(self.settings.data) + ([sampling["caveat"]] if sampling["caveat"] else []),
+            "sampling_efficiency": sampling,
             "noise": result_posterior["noise"],
             "identifiability": {n: p["identifiability"]["note"] for n, p in result_posterior["parameters"].items()
                                 if p["identifiability"]["note"]},
@@ -784,6 +788,38 @@ class Calibration:
             os._exit(code)
         os.close(writer)
         return pid, reader
+
+
+# The posterior ESS gained per simulated sample over the last iterations, below which the proposals fit the
+# posterior poorly.  Measured over the eight calibrations of `make paper` (README "What it gives"): 0.74-0.94 for
+# the seven whose posteriors match an exact grid (means within 0.05 std); 0.26 for PS 30 µm reference with one
+# mixture component, whose ESS of 400 came with δc 0.17 std off the grid's mean and 0.86 of its std.
+SAMPLING_EFFICIENCY_FLOOR = 0.5
+SAMPLING_WINDOW = 5           # iterations
+
+
+def sampling_efficiency(summaries: list[dict], max_components: int, formulation: str) -> dict:
+    """The posterior ESS gained per sample over the last SAMPLING_WINDOW iterations, and a caveat when it is below
+    SAMPLING_EFFICIENCY_FLOOR (None when the run is shorter than the window plus one)."""
+    out = {"about": "posterior ESS gained per simulated sample over the last iterations; near 1 when the "
+                    "proposals fit the posterior, low when they do not (a curved or multimodal posterior), and "
+                    "then the ESS can overstate how well the posterior is sampled",
+           "iterations": SAMPLING_WINDOW, "gain_per_sample": None, "floor": SAMPLING_EFFICIENCY_FLOOR,
+           "caveat": None}
+    if len(summaries) <= SAMPLING_WINDOW:
+        return out
+    window = summaries[-SAMPLING_WINDOW:]
+    gained = window[-1]["posterior"]["ess"] - summaries[-SAMPLING_WINDOW - 1]["posterior"]["ess"]
+    gain = gained / sum(s["num_samples"] for s in window)
+    out["gain_per_sample"] = gain
+    if gain < SAMPLING_EFFICIENCY_FLOOR:
+        out["caveat"] = (f"the posterior ESS grew by only {gain:.2f} per sample over the last {SAMPLING_WINDOW} "
+                         f"iterations: the proposals ({max_components} Gaussian component"
+                         f"{'s' if max_components != 1 else ''}) fit the posterior poorly, and its ESS may "
+                         "overstate how well it is sampled (measured: a curved posterior 0.17 std off an exact "
+                         f"grid's at 0.26 per sample); more components usually help (calibration.max_components: "
+                         f"{{{formulation}: {max_components + 1}}})")
+    return out
 
 
 def _data_caveats(datasets) -> list[str]:

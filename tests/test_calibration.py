@@ -117,7 +117,7 @@ def test_pa12_virgin_exp91d_consistent(pa12_shipped):
     coverage = next(iter(result["band_coverage"].values()))
     assert coverage["inside_90_predictive"] >= 0.75
     # its proposals fit the posterior (measured 0.74 posterior ESS per sample over the last 5 iterations): no caveat
-    assert result["sampling_efficiency"]["gain_per_sample"] > 0.6 and result["sampling_efficiency"]["caveat"] is None
+    assert result["sampling_efficiency"]["gain_per_sample"] > 0.7 and result["sampling_efficiency"]["caveat"] is None
     assert result["caveats"] == []
 
 
@@ -219,8 +219,8 @@ def _ssr_of_chunk(args):
 def test_ps_r30_reference_posterior_agrees_with_an_exact_grid(tmp_path, engine):
     """PS R = 30 µm, reference formulation, whose posterior is curved (δc-C1 correlation -0.77 in log10): the
     shipped calibration (two mixture components for this formulation, configs/ps_r30.yaml) gives the means within
-    0.1 posterior std and the stds within 10 % of a 61 x 61 grid posterior in log10 δc and log10 C1 of the same
-    noise model and prior, and the log10 correlation within 0.1 (measured: 0.03 and 0.015 std, stds 0.98 and 1.01
+    0.06 posterior std and the stds within 5 % of a 61 x 61 grid posterior in log10 δc and log10 C1 of the same
+    noise model and prior, and the log10 correlation within 0.06 (measured: 0.03 and 0.015 std, stds 0.98 and 1.01
     of the grid's, correlation -0.54 against -0.51; with one component it took 33 iterations and gave δc 0.17 std
     off with 0.86 of its std and a correlation of -0.77)."""
     from concurrent.futures import ProcessPoolExecutor
@@ -232,7 +232,7 @@ def test_ps_r30_reference_posterior_agrees_with_an_exact_grid(tmp_path, engine):
     result = Calibration(cfg, out, formulation="reference", executor=LocalExecutor(2), engine=engine,
                          progress=Progress(enabled=False)).run()
     assert result["converged"] and result["iterations"] <= 16     # measured 14
-    assert result["sampling_efficiency"]["gain_per_sample"] > 0.6 and result["caveats"] == []   # measured 0.81
+    assert result["sampling_efficiency"]["gain_per_sample"] > 0.75 and result["caveats"] == []   # measured 0.81
     data = cfg.calibration.data[0]
     t, y = np.asarray(data.time_s), np.asarray(data.neck_ratio)
     t, y = t[t > 0], y[t > 0]
@@ -251,10 +251,10 @@ def test_ps_r30_reference_posterior_agrees_with_an_exact_grid(tmp_path, engine):
     std = np.sqrt(w @ (coords - mean) ** 2)
     for j, name in enumerate(("separation_distance", "fluidity")):
         reported = result["parameters"][name]
-        assert abs(reported["log10_mean"] - mean[j]) <= 0.1 * std[j], (name, reported["log10_mean"], mean[j])
-        assert abs(reported["log10_std"] / std[j] - 1) <= 0.1, (name, reported["log10_std"], std[j])
+        assert abs(reported["log10_mean"] - mean[j]) <= 0.06 * std[j], (name, reported["log10_mean"], mean[j])
+        assert abs(reported["log10_std"] / std[j] - 1) <= 0.05, (name, reported["log10_std"], std[j])
     correlation = float(w @ ((coords[:, 0] - mean[0]) * (coords[:, 1] - mean[1])) / (std[0] * std[1]))
-    assert abs(result["correlation"]["separation_distance:fluidity"]["log10"] - correlation) <= 0.1
+    assert abs(result["correlation"]["separation_distance:fluidity"]["log10"] - correlation) <= 0.06
 
 
 def _run_cli(config: Path, out: Path, *extra: str, **kwargs) -> subprocess.Popen:

@@ -791,9 +791,9 @@ class Calibration:
 
 
 # The posterior ESS gained per simulated sample over the last iterations, below which the proposals fit the
-# posterior poorly.  Measured over the eight calibrations of `make paper` (README "What it gives"): 0.74-0.94 for
-# the seven whose posteriors match an exact grid (means within 0.05 std); 0.26 for PS 30 µm reference with one
-# mixture component, whose ESS of 400 came with δc 0.17 std off the grid's mean and 0.86 of its std.
+# posterior poorly.  Measured over the eight calibrations of `make paper` (README "What it gives"), whose posteriors
+# match an exact grid (means within 0.05 std): 0.74-0.94; 0.26 for PS 30 µm reference with one mixture component
+# (the shipped config gives it two), whose ESS of 400 came with δc 0.17 std off the grid's mean and 0.86 of its std.
 SAMPLING_EFFICIENCY_FLOOR = 0.5
 SAMPLING_WINDOW = 5           # iterations
 
@@ -818,7 +818,7 @@ def sampling_efficiency(summaries: list[dict], max_components: int, formulation:
                          f"{'s' if max_components != 1 else ''}) fit the posterior poorly, and its ESS may "
                          "overstate how well it is sampled (measured: a curved posterior 0.17 std off an exact "
                          f"grid's at 0.26 per sample); more components usually help (calibration.max_components: "
-                         f"{{{formulation}: {max_components + 1}}})")
+                         f"{{{formulation}: {min(max_components + 1, 100)}}})")
     return out
 
 

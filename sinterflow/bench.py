@@ -11,7 +11,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-from shutil import rmtree
+from shutil import rmtree, which
 
 import numpy as np
 
@@ -40,6 +40,16 @@ def _timed_cpu(cmd: list[str], env: dict | None = None) -> tuple[float, float, s
     return wall, _cpu_children() - before, out
 
 
+def _sinterflow() -> str:
+    """The `sinterflow` console script installed beside this interpreter (what a virtual environment's PATH
+    runs), else the one on PATH.  A version manager's shim on PATH (pyenv's is a bash script that runs `pyenv
+    exec`, 0.05-0.1 s here) would be timed with every command; bench_simulate times it as a row of its own."""
+    beside = Path(sys.executable).with_name("sinterflow")
+    if beside.is_file() and os.access(beside, os.X_OK):
+        return str(beside)
+    return which("sinterflow") or "sinterflow"
+
+
 def _spread(values: list[float]) -> str:
     return f"{min(values):.3g}-{max(values):.3g}"
 
@@ -55,20 +65,27 @@ def bench_simulate(work: Path, repeats: int = 7) -> dict:
     # Python's bytecode cache on, as on a user's machine (PYTHONDONTWRITEBYTECODE=1 would compile sinterflow's
     # modules afresh in every process); one untimed run writes it
     env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
-    _timed(["sinterflow", "simulate", config, "--output", str(work / "simulate-warm")], env)
+    _timed([_sinterflow(), "simulate", config, "--output", str(work / "simulate-warm")], env)
     walls, cpus, bare, plain, floor, start = [], [], [], [], [], []
     # the floor of a pair run within the design: this interpreter started with the four packages a pair run
     # imports (click for the command line, PyYAML for the config, numpy, Jinja2 for the deck), nothing run
     imports = [sys.executable, "-c", "import numpy, yaml, click, jinja2"]
+    command = _sinterflow()
+    on_path = which("sinterflow")
+    shim = on_path is not None and Path(on_path).resolve() != Path(command).resolve()
+    via_path = []
     for k in range(repeats):
         floor.append(_timed(imports, env)[0])
         start.append(_timed([sys.executable, "-c", "pass"], env)[0])
-        wall, cpu, _ = _timed_cpu(["sinterflow", "simulate", config, "--output", str(work / f"simulate{k}")], env)
+        wall, cpu, _ = _timed_cpu([_sinterflow(), "simulate", config, "--output", str(work / f"simulate{k}")], env)
         walls.append(wall)
         cpus.append(cpu)
-        wall, _ = _timed(["sinterflow", "simulate", config, "--output", str(work / f"simulate-np{k}"), "--no-plot"],
+        wall, _ = _timed([_sinterflow(), "simulate", config, "--output", str(work / f"simulate-np{k}"), "--no-plot"],
                          env)
         bare.append(wall)
+        if shim:                         # the same pair through the `sinterflow` PATH resolves to
+            via_path.append(_timed([on_path, "simulate", config, "--output", str(work / f"simulate-path{k}")],
+                                   env)[0])
         # the engine alone on the deck simulate wrote (its halting deck), as a shell would launch it
         wall, _ = _timed(["sh", "-c", f"cd {work / f'simulate{k}'} && {engine.path} -in in.pairs -log plain.log "
                                       "-echo none > /dev/null"])
@@ -84,7 +101,10 @@ def bench_simulate(work: Path, repeats: int = 7) -> dict:
             "floor_plus_plain_engine_s": float(np.median(floor) + np.median(plain)),
             "steps": summary["engine_steps"],
             "at_rest_from_s": (summary.get("unchanging") or {}).get("from_s"),
-            "bytecode_cache": "on (PYTHONDONTWRITEBYTECODE unset for these runs)"}
+            "bytecode_cache": "on (PYTHONDONTWRITEBYTECODE unset for these runs)",
+            "command": command,
+            **({"path_command": on_path, "path_command_wall_s": float(np.median(via_path)),
+                "path_command_spread": _spread(via_path)} if shim else {})}
 
 
 def bench_halting(work: Path) -> dict:
@@ -185,7 +205,7 @@ def bench_batch(work: Path) -> dict:
     rows = ["fluidity,separation_distance"] + [f"{10 ** rng.uniform(-5.5, -4):.6g},{10 ** rng.uniform(-7, -5.5):.6g}"
                                               for _ in range(50)]
     table.write_text("\n".join(rows) + "\n")
-    wall, _ = _timed(["sinterflow", "batch", str(CONFIGS_DIR / "pa12_virgin.yaml"), str(table), "--output",
+    wall, _ = _timed([_sinterflow(), "batch", str(CONFIGS_DIR / "pa12_virgin.yaml"), str(table), "--output",
                       str(work / "batch")])
     launches = json.loads((work / "batch" / "batch.json").read_text())["engine_launches"]
     return {"target": "<= 10 s", "wall_s": wall, "launches": launches, "per_pair_s": wall / 50}
@@ -197,13 +217,13 @@ def bench_build(work: Path, cold: bool = True) -> dict:
 
     from sinterflow.paths import sinterflow_home
 
-    wall_cached, _ = _timed(["sinterflow", "engine", "build"])
+    wall_cached, _ = _timed([_sinterflow(), "engine", "build"])
     row = {"target": "cold <= 900 s, cached <= 5 s", "cached_s": wall_cached}
     sources = sorted((sinterflow_home() / "sources").glob("liggghts_*.orig.tar.*"))
     if cold and sources:
         env = {**os.environ, "SINTERFLOW_HOME": str(work / "cold-home")}
         started = time.perf_counter()
-        result = subprocess.run(["sinterflow", "engine", "build", "--source", str(sources[-1])], env=env,
+        result = subprocess.run([_sinterflow(), "engine", "build", "--source", str(sources[-1])], env=env,
                                 capture_output=True, text=True)
         if result.returncode != 0:
             raise SystemExit(f"cold build failed:\n{result.stderr[-2000:]}")
@@ -240,7 +260,7 @@ def _calibrate_command(out: Path, jobs: int = 2) -> dict:
     """`sinterflow calibrate configs/pa12_virgin.yaml --jobs 2` as a user types it (its own process, Python's
     bytecode cache on): wall and CPU of the command with its engines, and its result."""
     env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
-    wall, cpu, _ = _timed_cpu(["sinterflow", "calibrate", str(CONFIGS_DIR / "pa12_virgin.yaml"), "--jobs", str(jobs),
+    wall, cpu, _ = _timed_cpu([_sinterflow(), "calibrate", str(CONFIGS_DIR / "pa12_virgin.yaml"), "--jobs", str(jobs),
                                "--output", str(out), "--quiet"], env)
     return _result_row(json.loads((out / "calibration.json").read_text()), wall, cpu)
 
@@ -411,7 +431,7 @@ def bench_process_levers(work: Path, calibration: Path | None, repeats: int = 7)
     else:
         rows["evolution.png, plain log labels"] = {"target": "(lever)", "skipped": "no calibration in this run"}
         rows["predict 6 curves, --jobs 2"] = {"target": "(lever)", "skipped": "no calibration in this run"}
-    _timed(["sinterflow", "simulate", config, "--output", str(work / "levers-png")], env)   # the pair's PNG, once
+    _timed([_sinterflow(), "simulate", config, "--output", str(work / "levers-png")], env)   # the pair's PNG, once
     image = Image.open(work / "levers-png" / "curve.png").convert("RGB")
     own, pillow = [], []
     for _ in range(repeats):
@@ -438,7 +458,7 @@ def _bench_predict(work: Path, calibration: Path, env: dict, repeats: int = 2) -
     cpus: dict[int, list[float]] = {1: [], 2: []}
     for k in range(repeats):
         for jobs in (1, 2):
-            wall, cpu, _ = _timed_cpu(["sinterflow", "predict", str(calibration), *data, "--output",
+            wall, cpu, _ = _timed_cpu([_sinterflow(), "predict", str(calibration), *data, "--output",
                                        str(work / f"predict-{jobs}-{k}"), "--jobs", str(jobs)], env)
             walls[jobs].append(wall)
             cpus[jobs].append(cpu)
@@ -455,8 +475,12 @@ def bench_paper(work: Path) -> dict:
     if not (PROJECT_DIR / "Makefile").is_file():
         return {"target": "<= 90 s", "skipped": "no Makefile (not a source checkout)"}
     paper = work / "paper"
+    # the recipes' `sinterflow` is the console script beside this interpreter, as in an activated virtual
+    # environment (not a version manager's shim); Python's bytecode cache on, as on a user's machine
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    env["PATH"] = os.pathsep.join([str(Path(_sinterflow()).parent), env.get("PATH", "")])
     wall, cpu, _ = _timed_cpu(["make", "-C", str(PROJECT_DIR), "-j2", "paper", f"PAPER={paper}",
-                               f"PYTHON={sys.executable}"])
+                               f"PYTHON={sys.executable}"], env)
     rows = [ln.split(",") for ln in (paper / "timings.csv").read_text().splitlines()[1:] if ln and ln[0] != "#"]
     slowest = max(rows, key=lambda r: float(r[-1])) if rows else None
     return {"target": "<= 90 s (make -j2 paper from scratch)", "wall_s": wall, "cpu_s": cpu, "targets": len(rows),

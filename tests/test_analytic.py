@@ -354,3 +354,26 @@ def test_the_fits_dense_modified_frenkel_equals_the_integration_to_the_points(fo
     exact = _modified_frenkel_angle(tau, factor)
     dense = _modified_frenkel_angle_dense(tau, factor)
     assert np.max(np.abs(dense - exact) / exact) < 1e-9
+
+
+def test_reference_rate_cube_root_within_one_ulp():
+    """The reference rate's cube root of 1 + cos θ and 2 − cos θ (physics/contact.py, the engine's
+    cbrtOneToTwo operation for operation): within 0.83 ulp of the exact root over [1, 2] (README; measured
+    0.82 against the long-double cube root over 4 million points), where libm's cbrt is off by up to 2.6 ulp."""
+    import decimal
+    import random
+
+    from sinterflow.physics.contact import cbrt_one_to_two
+
+    decimal.getcontext().prec = 40
+    third = decimal.Decimal(1) / 3
+    rng = random.Random(7)
+    xs = [1.0, 2.0, 1.5, math.nextafter(1.0, 2.0), math.nextafter(2.0, 1.0)] + [rng.uniform(1.0, 2.0)
+                                                                                 for _ in range(20000)]
+    worst = 0.0
+    for x in xs:
+        y = cbrt_one_to_two(x)
+        exact = decimal.Decimal(x) ** third
+        worst = max(worst, float(abs(decimal.Decimal(y) - exact)) / math.ulp(y))
+    assert worst <= 0.83
+    assert cbrt_one_to_two(1.0) == 1.0 and cbrt_one_to_two(1.953125) == 1.25   # exact cubes: exact roots

@@ -25,6 +25,17 @@ _cbrt = getattr(math, "cbrt", None) or (lambda x: float(np.cbrt(x)))   # math.cb
 _CBRT_2 = _cbrt(2.0)
 _CBRT_16 = _cbrt(16.0)
 
+
+def cbrt_one_to_two(x: float) -> float:
+    """The cube root of x in [1, 2], operation for operation the engine's cbrtOneToTwo (the same bits): a
+    quadratic start, one Halley step, one Newton step in correction form; within 0.83 ulp of the exact root on
+    [1, 2] (libm's cbrt 2.6 ulp) and a third of libm's time in the engine."""
+    y = 0.6242545790901809 + x * (0.43554184989996936 - 0.0590105588925602 * x)
+    y3 = y * y * y
+    y = y * (y3 + 2.0 * x) / (2.0 * y3 + x)
+    return y - (y * y * y - x) / (3.0 * y * y)
+
+
 PI3 = math.pi**3
 
 
@@ -108,7 +119,7 @@ def plastic_rate(c: LawConstants, overlap: float, normal_force: float) -> tuple[
     # (2 - cs) from one cube root each: the engine's expressions (normal_model_sintering.h), operation for operation
     cs = 1.0 / math.sqrt(1.0 + rho * rho)
     sn = rho * cs
-    u, v = _cbrt(1.0 + cs), _cbrt(2.0 - cs)
+    u, v = cbrt_one_to_two(1.0 + cs), cbrt_one_to_two(2.0 - cs)
     k1t = rho / 2.0 - (sn / 6.0) * ((2.0 * (2.0 - cs) + (1.0 + cs)) / (1.0 + cs)) * (2.0 - cs)
     p53 = (2.0 - cs) * v * v
     p43 = (1.0 + cs) * u

@@ -946,6 +946,9 @@ def _mixture_components(sec: Section) -> int | dict[str, int]:
     node = sec.get("max_components")
     if node is None or not isinstance(node.value, dict):
         return sec.read("max_components")
+    if not node.value:
+        raise node.error("is an empty mapping, which names no formulation.",
+                         fix="give one integer (1 is usual), or name a formulation, e.g. {reference: 2}.")
     per = Section(node, set(FORMULATIONS), prefix="calibration.max_components")
     spec = _BY_NAME["calibration.max_components"]
     return {f: per.integer(f, spec.default, spec=spec) for f in FORMULATIONS if per.get(f) is not None}

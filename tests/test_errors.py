@@ -282,6 +282,7 @@ def test_mixture_components_per_formulation(tmp_path):
     ("{reference: 0}", ("at least 1",), "calibration.max_components.reference"),
     ("{consistent: 60}", ("exceeds num_samples", "60"), "calibration.max_components.consistent"),
     ("60", ("exceeds num_samples", "60"), "calibration.max_components"),
+    ("{}", ("empty mapping", "names no formulation", "{reference: 2}"), "calibration.max_components"),
 ])
 def test_bad_mixture_components(run_cli, tmp_path, value, needles, field):
     config = calibration_config(tmp_path, replace=("num_samples: 50", f"num_samples: 50\n  max_components: {value}"))

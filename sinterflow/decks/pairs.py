@@ -76,7 +76,8 @@ def render_deck(pairs: list[PairParameters], *, dt: float, steps_per_output: int
     margin = 3.0 * r_max
     ids = pair_atoms(n)
     context = {
-        "pairs": [{"ids": ids[k], "diameters": (2 * p.radius, 2 * p.second_radius), "density": p.density,
+        "pairs": [{"number": k + 1, "ids": ids[k], "diameters": (2 * p.radius, 2 * p.second_radius),
+                   "density": p.density,
                    "x": (-(1.0 - INITIAL_OVERLAP) * p.radius, (1.0 - INITIAL_OVERLAP) * p.second_radius),
                    "y": k * spacing, "radius_sum": p.radius + p.second_radius,
                    "halt_change": HALT_TOLERANCE * p.diameter, "can_rest": can_rest(p),

@@ -66,19 +66,24 @@ PROPERTIES: tuple[tuple[str, Callable[[PairParameters], float]], ...] = (
 
 def property_matrices(matrix: Sequence[Sequence[PairParameters]]) -> list[dict]:
     """[{name, matrix}] for the deck: entry (i, j) of every property from the parameters of type pair i, j."""
+    # a deck's matrix repeats few parameter sets (a batch deck of n pairs: n in n x n entries): each is
+    # formatted once per property (the same text; formatting every entry cost 16 ms of a 25-pair launch), and
+    # the entries are looked up by one map over the cells' indices into the distinct sets (a loop over the
+    # 625 entries of each of 13 properties cost 7 ms per 25-pair deck, a calibration 0.2 s)
+    distinct: list[PairParameters] = []
+    where: dict[int, int] = {}
+    cells = []
+    for row in matrix:
+        for params in row:
+            k = where.get(id(params))
+            if k is None:
+                k = where[id(params)] = len(distinct)
+                distinct.append(params)
+            cells.append(k)
     out = []
     for name, get in PROPERTIES:
-        # a deck's matrix repeats few parameter sets (a batch deck of n pairs: n in n x n entries): each is
-        # formatted once (the same text; formatting every entry cost 16 ms of a 25-pair launch)
-        formatted: dict[int, str] = {}
-        cells = []
-        for row in matrix:
-            for params in row:
-                text = formatted.get(id(params))
-                if text is None:
-                    text = formatted[id(params)] = "%.17g" % get(params)
-                cells.append(text)
-        out.append({"name": name, "matrix": " ".join(cells)})
+        texts = ["%.17g" % get(params) for params in distinct]
+        out.append({"name": name, "matrix": " ".join(map(texts.__getitem__, cells))})
     return out
 
 

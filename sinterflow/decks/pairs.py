@@ -49,6 +49,8 @@ def dumps_atoms(pairs: list[PairParameters]) -> bool:
 # approach by less than that per interval) is at rest: a merged PA12 pair flickers by 2e-16 D, one rounding
 # step of the overlap, while a sintering one moves by more than 1e-6 D.
 HALT_TOLERANCE = 1e-12
+# the line the engine's fix sinter/rest (sinterflow/engine/liggghts/fix_sinter_rest.cpp), which tests and parks
+# the pairs, prints for a pair at rest, followed by the pair's number (from 1) and the step
 HALT_MARKER = "sinterflow: at rest from here on: pair"
 
 

@@ -69,9 +69,11 @@ clean:
 #   make paper PAPER=/tmp/p PAPER_CAL=pa12_virgin PAPER_SIM=pa12_aged2 CAL_OPTS="--num-samples 8 --max-iterations 2"
 PAPER ?= results/paper
 NECK_DATA ?= data/neck_growth
-PAPER_CAL ?= pa12_virgin pa12_aged1 ps_r30 ps_r60
+# the longest targets first (the aged PA12 calibrations, then the reference ones), so that make -j2 does not end
+# with one long calibration on one core while the other has nothing left to do
+PAPER_CAL ?= pa12_aged1 pa12_virgin ps_r30 ps_r60
 PAPER_SIM ?= pa12_aged2 peek_450pf pek_hp3
-PAPER_FORMULATIONS ?= consistent reference
+PAPER_FORMULATIONS ?= reference consistent
 PAPER_PREDICT ?= $(filter-out %exp91D.csv,$(wildcard $(NECK_DATA)/raw/PA12_virgin_*.csv))
 CAL_JOBS ?= 1
 CAL_OPTS ?=

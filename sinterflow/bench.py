@@ -198,6 +198,36 @@ def _late_step_scan(work: Path, default_steps: dict[str, int]) -> dict:
     return row
 
 
+def bench_deck_overhead(work: Path, repeats: int = 5) -> dict:
+    """A 25-pair calibration launch of the PS R = 30 µm reference formulation (outputs 592 steps apart, the
+    deck with the most outputs per step): the engine's time against the loop time of its log.  The rest is the
+    engine's start-up, set-up and the deck's commands between the outputs' runs, which the engine's own rest
+    test (fix sinter/rest) keeps to one `run` and one `if` per output (README: the equal-style variables it
+    replaced were a fifth of such a launch's instructions)."""
+    import re
+
+    from sinterflow.config import load_config
+    from sinterflow.simulate import simulate_many
+
+    cfg = load_config(CONFIGS_DIR / "ps_r30.yaml", need_data=False)
+    base = cfg.pair(formulation="reference")
+    pairs = [base.with_values(fluidity=base.fluidity * 10.0 ** (0.02 * (k - 12)),
+                              separation_distance=base.separation_distance * 10.0 ** (0.05 * (k % 5 - 2)))
+             for k in range(25)]
+    walls, loops, outputs = [], [], 0
+    for k in range(repeats):
+        run_dir = work / f"deck-overhead-{k}"
+        curve = simulate_many(pairs, t_end=cfg.t_end, output_interval=cfg.output_interval, run_dir=run_dir)[0]
+        walls.append(curve.info["launch_wall_time_s"])
+        log = next(run_dir.rglob("log.liggghts")).read_text()
+        times = [float(x) for x in re.findall(r"^Loop time of (\S+)", log, flags=re.M)]
+        loops.append(sum(times))
+        outputs = len(times)
+    wall, loop = float(np.median(walls)), float(np.median(loops))
+    return {"target": "(lever)", "pairs": len(pairs), "runs_in_deck": outputs, "engine_wall_s": wall,
+            "loop_s": loop, "outside_loop_fraction": (wall - loop) / wall}
+
+
 def bench_batch(work: Path) -> dict:
     """50 parameter sets of the batch API through `sinterflow batch`."""
     rng = np.random.default_rng(0)
@@ -653,6 +683,7 @@ def main(argv: list[str] | None = None) -> int:
             results["engine build"] = bench_build(work, cold="--no-cold" not in argv)
             results["simulate 20 s PA12 pair"] = bench_simulate(work)
             results["halting at rest, 20 s PA12 pair"] = bench_halting(work)
+            results["engine outside its loop, 25 pairs"] = bench_deck_overhead(work)
             results["batch of 50 parameter sets"] = bench_batch(work)
             results.update(bench_timestep(work))
         if "--no-blocks" not in argv and not only_bed:

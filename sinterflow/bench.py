@@ -508,7 +508,8 @@ def bench_paper(work: Path) -> dict:
     # the recipes' `sinterflow` is the console script beside this interpreter, as in an activated virtual
     # environment (not a version manager's shim); Python's bytecode cache on, as on a user's machine
     env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
-    env["PATH"] = os.pathsep.join([str(Path(_sinterflow()).parent), env.get("PATH", "")])
+    if Path(_sinterflow()).is_absolute():         # never "." on PATH when no console script was found
+        env["PATH"] = os.pathsep.join([str(Path(_sinterflow()).parent), env.get("PATH", "")])
     wall, cpu, _ = _timed_cpu(["make", "-C", str(PROJECT_DIR), "-j2", "paper", f"PAPER={paper}",
                                f"PYTHON={sys.executable}"], env)
     rows = [ln.split(",") for ln in (paper / "timings.csv").read_text().splitlines()[1:] if ln and ln[0] != "#"]

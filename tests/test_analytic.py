@@ -377,3 +377,31 @@ def test_reference_rate_cube_root_within_one_ulp():
         worst = max(worst, float(abs(decimal.Decimal(y) - exact)) / math.ulp(y))
     assert worst <= 0.83
     assert cbrt_one_to_two(1.0) == 1.0 and cbrt_one_to_two(1.953125) == 1.25   # exact cubes: exact roots
+
+
+def test_reference_rate_cube_root_is_the_engines_bit_for_bit(tmp_path):
+    """physics/contact.py's cube root and the engine's cbrtOneToTwo (normal_model_sintering.h), compiled as the
+    engine is (g++ -O2 -fPIC): the same bits on 20,000 points of [1, 2] (README: the same operations in the same
+    order), so that an edit of one side alone fails here."""
+    import random
+    import re
+    import subprocess
+
+    from sinterflow.engine.build import MODEL_SOURCES_DIR
+    from sinterflow.physics.contact import cbrt_one_to_two
+
+    header = (MODEL_SOURCES_DIR / "normal_model_sintering.h").read_text()
+    body = re.search(r"static inline double cbrtOneToTwo\(double x\)\s*(\{.*?\n    \})", header, re.S)
+    assert body is not None, "cbrtOneToTwo not found in normal_model_sintering.h"
+    source = tmp_path / "cbrt.cpp"
+    source.write_text("#include <cstdio>\nstatic double cbrtOneToTwo(double x)\n" + body.group(1) + "\n"
+                      "int main() { double x; while (std::scanf(\"%lf\", &x) == 1) std::printf(\"%a\\n\", "
+                      "cbrtOneToTwo(x)); }\n")
+    subprocess.run(["g++", "-O2", "-fPIC", "-o", str(tmp_path / "cbrt"), str(source)], check=True)
+    rng = random.Random(11)
+    xs = [1.0, 2.0, 1.953125] + [rng.uniform(1.0, 2.0) for _ in range(20000)]
+    out = subprocess.run([str(tmp_path / "cbrt")], input="\n".join(repr(x) for x in xs), capture_output=True,
+                         text=True, check=True).stdout.split()
+    assert len(out) == len(xs)
+    differ = [x for x, c in zip(xs, out) if float.fromhex(c) != cbrt_one_to_two(x)]
+    assert not differ, f"{len(differ)} of {len(xs)} differ, first at x = {differ[0]!r}"

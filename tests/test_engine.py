@@ -21,7 +21,7 @@ def reference_pair():
 
 
 def test_reference_formulation_matches_independent_integrator(engine):
-    """Spec 4: engine and plain-Python law agree over 20 s (README: within 1e-13 in a/R; measured 0)."""
+    """Spec 4: engine and plain-Python law agree over 20 s (README: within 1e-13 in a/R; measured 2e-15)."""
     params = reference_pair()
     curve = simulate_many([params], t_end=20.0, output_interval=1 / 6, engine=engine)[0]
     check = integrate_pair(params, t_end=20.0, output_interval=1 / 6)

@@ -129,6 +129,14 @@ class LocalExecutor:
             if process.is_alive():
                 process.kill()
                 process.join(timeout=5)
+        # A worker stopped while it sent its result leaves part of a frame in the result pipe, and the pool's
+        # manager thread waits for the rest; the interpreter's exit joins that thread, so the process would never
+        # end.  With every worker gone, closing this process's own write end of the pipe ends that wait (end of
+        # file: the thread marks the pool broken and returns).
+        if not any(process.is_alive() for process in processes):
+            writer = getattr(getattr(self._pool, "_result_queue", None), "_writer", None)
+            if writer is not None:
+                writer.close()
         self._pool.shutdown(wait=False, cancel_futures=True)
         self._pool = None
 

@@ -523,3 +523,38 @@ def test_scheduler_that_dies_mid_run(tmp_path, reference, dask_cluster_procs):
     assert code == 0, err
     assert _results(out) == expected
     assert {p: (sims / p).stat().st_mtime_ns for p in done} == done, "a completed sample was run again"
+
+
+def _half_a_result(seconds: float) -> int:
+    """In a local worker: write the start of a result frame to the pool's result pipe, as a worker killed while
+    sending its result leaves it, then wait to be stopped."""
+    import gc
+    import struct
+    from multiprocessing.queues import SimpleQueue
+
+    from sinterflow.executors import LocalExecutor
+
+    pools = [o for o in gc.get_objects() if isinstance(o, LocalExecutor) and o._pool is not None]
+    writer = pools[0]._pool._result_queue._writer
+    assert isinstance(pools[0]._pool._result_queue, SimpleQueue)
+    os.write(writer.fileno(), struct.pack("!i", 1000) + b"x" * 10)  # a frame header for 1000 bytes, then 10
+    time.sleep(seconds)
+    return 0
+
+
+def test_terminate_after_a_worker_died_mid_result_leaves_no_thread_waiting():
+    """A worker stopped while it wrote its result leaves a partial frame in the result pipe; the pool's manager
+    thread then waits for the rest, and the interpreter's exit (which joins that thread) would hang for ever
+    after a SIGTERM. terminate() ends that wait."""
+    from sinterflow.executors import LocalExecutor
+
+    executor = LocalExecutor(2)
+    executor.start()
+    pool = executor._pool
+    future = pool.submit(_half_a_result, 30.0)
+    time.sleep(1.0)  # the frame is written and the manager thread waits in recv for its rest
+    manager = pool._executor_manager_thread
+    assert manager.is_alive() and not future.done()
+    executor.terminate()
+    manager.join(timeout=10)
+    assert not manager.is_alive(), "the pool's manager thread still waits for the rest of a result"

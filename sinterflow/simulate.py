@@ -155,9 +155,9 @@ def _import_plots_in_background(plot: bool, module: str = "sinterflow.plots") ->
     if not plot:
         return None
     # importing matplotlib costs about as much as a short engine run: do it while the engine works.
-    # logging is imported here first: imported by matplotlib in the thread while the engine launch forks
-    # (run_deck's preexec_fn runs the at-fork handlers), its handler could release a lock it never took
-    # ("Exception ignored in _releaseLock" on stderr)
+    # logging is imported here first: imported by matplotlib in the thread while the engine launch forks (where
+    # run_deck needs a preexec_fn, which runs the at-fork handlers), its handler could release a lock it never
+    # took ("Exception ignored in _releaseLock" on stderr)
     import logging  # noqa: F401
     loader = threading.Thread(target=importlib.import_module, args=(module,), daemon=True)
     loader.start()

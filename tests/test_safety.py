@@ -558,3 +558,39 @@ def test_terminate_after_a_worker_died_mid_result_leaves_no_thread_waiting():
     executor.terminate()
     manager.join(timeout=10)
     assert not manager.is_alive(), "the pool's manager thread still waits for the rest of a result"
+
+
+@pytest.mark.parametrize("watch", ["setpriv", "preexec_fn"])
+def test_the_launch_watch_kills_a_child_of_a_dead_parent(tmp_path, watch):
+    """The launch's watch (setpriv and the shell where they exist, else a preexec_fn) gives the launched program
+    SIGKILL when its launching process dies by kill -9, keeps its process id (the launch record's), and starts
+    nothing when the launching process is not its parent any more."""
+    from sinterflow.engine import run
+
+    script = tmp_path / "launch.py"
+    script.write_text(
+        "import os, subprocess, sys, time\n"
+        "from sinterflow.engine import run\n"
+        f"if {watch == 'preexec_fn'!r}:\n"
+        "    run._watch_tools = None\n"
+        "command, preexec = run._die_with_parent(['sleep', '60'], os.getpid())\n"
+        "proc = subprocess.Popen(command, preexec_fn=preexec, start_new_session=True)\n"
+        "print(proc.pid, flush=True)\n"
+        "time.sleep(60)\n")
+    parent = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
+    pid = int(parent.stdout.readline())
+    _wait_for(lambda: Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")[0].endswith(b"sleep"), timeout=10)
+    ticks = process_start_ticks(pid)
+    parent.kill()
+    parent.wait()
+    assert _wait_gone({pid: (ticks, "sleep")}, timeout=5) == []
+    if watch == "setpriv":
+        if not run._watch_tools:
+            run._die_with_parent(["true"], os.getpid())   # finds the tools
+        assert run._watch_tools, "setpriv (util-linux) and /bin/sh are part of every Debian system"
+        stranger = os.getpid() + 1 if os.getpid() + 1 != os.getppid() else os.getpid() + 2
+        command, preexec = run._die_with_parent(["sh", "-c", f"touch {tmp_path / 'ran'}"], stranger)
+        assert preexec is None and subprocess.run(command).returncode == 1
+        assert not (tmp_path / "ran").exists()
+        command, _ = run._die_with_parent(["sh", "-c", f"touch {tmp_path / 'ran'}"], os.getpid())
+        assert subprocess.run(command).returncode == 0 and (tmp_path / "ran").exists()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ctypes
+import errno
 import json
 import os
 import re
@@ -94,9 +95,14 @@ def run_deck(engine: Engine, run_dir: Path, deck_name: str, *, timeout_s: float,
     started = time.perf_counter()
     with open(screen, "w") as out:
         try:
-            proc = subprocess.Popen(command, cwd=run_dir, stdout=out, stderr=subprocess.STDOUT, env=env,
-                                    stdin=subprocess.DEVNULL, start_new_session=True,
-                                    preexec_fn=_die_with_parent(os.getpid()))
+            # checked here: behind the watch below, the shell would report it instead of Popen
+            program = command[0] if os.sep in command[0] else (shutil.which(command[0]) or command[0])
+            if not os.access(program, os.X_OK) or os.path.isdir(program):
+                raise FileNotFoundError(errno.ENOENT if not os.path.exists(program) else errno.EACCES,
+                                        "not an executable file", program)
+            watched, preexec = _die_with_parent(command, os.getpid())
+            proc = subprocess.Popen(watched, cwd=run_dir, stdout=out, stderr=subprocess.STDOUT, env=env,
+                                    stdin=subprocess.DEVNULL, start_new_session=True, preexec_fn=preexec)
         except OSError as exc:
             raise EngineError(f"The engine {engine.path} could not be started ({exc}).", run_dir=run_dir,
                               fix="run `sinterflow engine build`, or correct SINTERFLOW_LIGGGHTS.") from exc
@@ -159,10 +165,32 @@ def _wait(proc: subprocess.Popen, timeout_s: float) -> int:
 
 
 _libc = None
+# `setpriv --pdeathsig KILL` (util-linux) arms the death signal and execs a POSIX shell, which goes on to the
+# engine only while its parent is still the launching process (a parent that died before the signal was armed
+# has no signal to send); every exec keeps the armed signal and the process id.
+_WATCH_SCRIPT = '[ "$PPID" = "$0" ] || exit 1; exec "$@"'
+_watch_tools: tuple[str, str] | None | bool = False
 
 
-def _die_with_parent(parent: int):
-    """A preexec_fn: the engine gets SIGKILL when the process that launched it dies (even by kill -9)."""
+def _die_with_parent(command: list[str], parent: int) -> tuple[list[str], object]:
+    """(command, preexec_fn) that make the engine get SIGKILL when the process that launched it dies (even by
+    kill -9).
+
+    A preexec_fn makes Python fork the whole interpreter and run Python code in the child: measured 20 ms per
+    launch in a calibration's process (156 MB resident), against 0.5 ms for the vfork Python uses without one.
+    So the death signal is armed by setpriv in the child instead, where setpriv and /bin/sh exist."""
+    global _watch_tools
+    if _watch_tools is False:
+        setpriv, sh = shutil.which("setpriv"), "/bin/sh"
+        _watch_tools = (setpriv, sh) if setpriv and os.access(sh, os.X_OK) else None
+    if _watch_tools:
+        setpriv, sh = _watch_tools
+        return [setpriv, "--pdeathsig", "KILL", "--", sh, "-c", _WATCH_SCRIPT, str(parent), *command], None
+    return command, _preexec_die_with_parent(parent)
+
+
+def _preexec_die_with_parent(parent: int):
+    """The same as a preexec_fn, where setpriv is missing."""
     global _libc
     if _libc is None:
         try:

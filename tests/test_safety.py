@@ -525,8 +525,9 @@ def test_scheduler_that_dies_mid_run(tmp_path, reference, dask_cluster_procs):
     assert {p: (sims / p).stat().st_mtime_ns for p in done} == done, "a completed sample was run again"
 
 
-def _half_a_result(seconds: float) -> int:
-    """In a local worker: write the start of a result frame to the pool's result pipe, as a worker killed while
+def _half_a_result(executor_id: int, seconds: float) -> int:
+    """In a local worker: write the start of a result frame to the result pipe of the pool of the executor
+    executor_id (the forked worker holds the parent's objects at the same ids), as a worker killed while
     sending its result leaves it, then wait to be stopped."""
     import gc
     import struct
@@ -534,7 +535,8 @@ def _half_a_result(seconds: float) -> int:
 
     from sinterflow.executors import LocalExecutor
 
-    pools = [o for o in gc.get_objects() if isinstance(o, LocalExecutor) and o._pool is not None]
+    pools = [o for o in gc.get_objects() if isinstance(o, LocalExecutor) and id(o) == executor_id]
+    assert len(pools) == 1 and pools[0]._pool is not None
     writer = pools[0]._pool._result_queue._writer
     assert isinstance(pools[0]._pool._result_queue, SimpleQueue)
     os.write(writer.fileno(), struct.pack("!i", 1000) + b"x" * 10)  # a frame header for 1000 bytes, then 10
@@ -551,7 +553,7 @@ def test_terminate_after_a_worker_died_mid_result_leaves_no_thread_waiting():
     executor = LocalExecutor(2)
     executor.start()
     pool = executor._pool
-    future = pool.submit(_half_a_result, 30.0)
+    future = pool.submit(_half_a_result, id(executor), 30.0)
     time.sleep(1.0)  # the frame is written and the manager thread waits in recv for its rest
     manager = pool._executor_manager_thread
     assert manager.is_alive() and not future.done()

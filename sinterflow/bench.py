@@ -420,6 +420,38 @@ print(time.process_time() - started)
 """
 
 
+# A launch from a process the size of a calibration's (numpy, matplotlib and scikit-learn imported): Popen's time
+# with the death signal armed by setpriv and the shell (vfork) against a preexec_fn (a fork of the interpreter).
+_LAUNCH_WATCH = """
+import json, os, statistics, subprocess, sys, time
+import numpy, matplotlib.pyplot, sklearn.mixture  # noqa: F401
+from sinterflow.engine import run
+def popen_s(watch):
+    run._watch_tools = False if watch else None
+    out = []
+    for _ in range(21):
+        command, preexec = run._die_with_parent(["true"], os.getpid())
+        started = time.perf_counter()
+        proc = subprocess.Popen(command, preexec_fn=preexec, start_new_session=True, stdin=subprocess.DEVNULL)
+        out.append(time.perf_counter() - started)
+        proc.wait()
+    return statistics.median(out)
+resident = int(open("/proc/self/status").read().split("VmRSS:")[1].split()[0]) / 1024
+print(json.dumps({"resident_MB": resident, "watch": popen_s(True), "preexec": popen_s(False)}))
+"""
+
+
+def bench_launch_watch() -> dict:
+    """The engine launch's Popen with setpriv's death signal against the preexec_fn it replaced (README: Speed)."""
+    out = subprocess.run([sys.executable, "-c", _LAUNCH_WATCH], capture_output=True, text=True)
+    if out.returncode != 0:
+        return {"target": "(lever)", "skipped": out.stderr.strip().splitlines()[-1:] or "failed"}
+    measured = json.loads(out.stdout)
+    return {"target": "(lever)", "process_resident_MB": measured["resident_MB"],
+            "popen_setpriv_s": measured["watch"], "popen_preexec_fn_s": measured["preexec"],
+            "ratio": measured["watch"] / measured["preexec"]}
+
+
 def bench_process_levers(work: Path, calibration: Path | None, repeats: int = 7) -> dict[str, dict]:
     """Four levers of the processes around the engine, each beside the way it ran before, in the same run:
     the exit's cyclic collections (gc.freeze), the log-axis labels of the calibration's evolution figure (plain
@@ -694,6 +726,7 @@ def main(argv: list[str] | None = None) -> int:
         if not only_blocks and not only_bed:
             calibrated = work / "calibration-now"
             results.update(bench_process_levers(work, calibrated if calibrated.is_dir() else None))
+            results["engine launch, setpriv watch"] = bench_launch_watch()
         if "--no-paper" not in argv and not only_blocks and not only_bed:
             results["make -j2 paper"] = bench_paper(work)
         if "--no-bed" not in argv and not only_blocks:
